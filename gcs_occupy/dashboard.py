@@ -1,6 +1,6 @@
 """The live dashboard: rich ``Live``, refreshed at a steady rate from the planner's snapshot.
 
-The planner publishes a :class:`~gcs_occupy.service.Snapshot` every cycle (a reference swap,
+The run publishes a :class:`~gcs_occupy.runview.Snapshot` every cycle (a reference swap,
 no work); a separate task renders it at ``refresh_hz`` (4 Hz by default). Rendering never
 runs inside the planning cycle, so a slow terminal cannot slow the loop. Below 100 columns
 the layout is compact: fewer columns, no points, a shorter events pane.
@@ -9,9 +9,7 @@ the layout is compact: fewer columns, no points, a shorter events pane.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
-from typing import Any
 
 from rich import box
 from rich.console import Console, Group, RenderableType
@@ -21,7 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .operator import compass_deg, relative_capability_T
-from .service import Engagement, RunOptions, Snapshot, run_mission
+from .runview import Snapshot
 
 WIDE_COLUMNS = 100
 _PHASE_STYLE = {"ATTACK": "bold red", "OCCUPY": "bold yellow", "TRACK": "bold cyan",
@@ -198,23 +196,3 @@ class Dashboard:
                     await asyncio.sleep(next_t - loop.time())
             finally:
                 live.update(self.frame(), refresh=True)
-
-
-async def run_with_dashboard(options: RunOptions, console: Console | None = None
-                             ) -> dict[str, Any]:
-    dashboard = Dashboard(console)
-    task: asyncio.Task[None] | None = None
-
-    def attach(run: Engagement) -> None:
-        nonlocal task
-        run.listeners.append(dashboard.publish)
-        dashboard.publish(run.snapshot)
-        task = asyncio.create_task(dashboard.run(), name="dashboard")
-
-    try:
-        return await run_mission(options, on_ready=attach)
-    finally:
-        if task is not None:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task

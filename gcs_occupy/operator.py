@@ -13,13 +13,13 @@ from typing import TYPE_CHECKING, Any
 
 from .model import theta_to_yaw
 from .model.capability import cooperative_indices, relative_capability
+from .runview import WEIGHT_KEYS, RunControl, Snapshot
 
 if TYPE_CHECKING:
     from .bus import MqttBus
-    from .service import Engagement, Snapshot
 
-WEIGHT_KEYS = ("eta1", "eta2", "eta3", "b1", "b2")
 COMMANDS = ("pause", "resume", "abort", "set_weights")
+SOURCE = "mqtt"  # the ``source`` of the commands this bridge passes on
 
 
 def _finite(x: float | None) -> float | None:
@@ -76,10 +76,15 @@ def vehicle_payload(snapshot: Snapshot, sysid: int) -> dict[str, Any]:
 
 
 class BusBridge:
-    """Feeds the bus from the run's snapshots, and the run from the bus's commands."""
+    """Feeds the bus from the run's published view (each :meth:`publish`), and the run's
+    control from the bus's commands.
 
-    def __init__(self, run: Engagement) -> None:
-        self.run = run
+    It checks each command's wire form (known name, known fields, numbers); what the
+    values mean is the run's to judge (:meth:`RunControl.set_weights` may still refuse).
+    """
+
+    def __init__(self, control: RunControl) -> None:
+        self.control = control
         self.bus: MqttBus | None = None
         self._last_state_t = -math.inf
         self._last_phase: str | None = None
@@ -87,11 +92,9 @@ class BusBridge:
         self._events_sent = 0
 
     def on_state(self, state: str, detail: str) -> None:
-        self.run.snapshot.bus_state = state
-        self.run.event({"event": "bus", "state": state, **({"detail": detail} if detail else {})})
+        self.control.bus_state(state, detail)
 
     def on_command(self, name: str, body: dict[str, Any]) -> str | None:
-        planner = self.run.planner
         if name not in COMMANDS:
             return f"unknown command {name!r}; known: {', '.join(COMMANDS)}"
         if name == "set_weights":
@@ -105,17 +108,13 @@ class BusBridge:
             for key, value in weights.items():
                 if isinstance(value, bool) or not isinstance(value, int | float):
                     return f"set_weights: {key} must be a number, got {value!r}"
-            try:
-                planner.set_weights(**{k: float(v) for k, v in weights.items()})
-            except ValueError as exc:
-                return f"set_weights: {exc}"
-        elif name == "pause":
-            planner.pause()
+            return self.control.set_weights({k: float(v) for k, v in weights.items()}, SOURCE)
+        if name == "pause":
+            self.control.pause(SOURCE)
         elif name == "resume":
-            planner.resume()
+            self.control.resume(SOURCE)
         else:
-            planner.abort()
-        self.run.event({"event": "operator_command", "command": name, "source": "mqtt"})
+            self.control.abort(SOURCE)
         return None
 
     def publish(self, snapshot: Snapshot) -> None:
@@ -130,14 +129,14 @@ class BusBridge:
                 "t_s": round(snapshot.t_s, 3), "phase": d.phase.value,
                 "leader": d.leader_sysid, "track_id": d.track_id,
                 "live_uavs": sorted(u.sysid for u in d.uavs), "speedup": snapshot.speedup,
-                "releases": len(self.run.releases), "losses": len(self.run.losses),
+                "releases": snapshot.release_count, "losses": snapshot.loss_count,
             }, retain=True, qos=1)
         if snapshot.t_s - self._last_vehicle_t >= 0.5:
             self._last_vehicle_t = snapshot.t_s
             for sysid in snapshot.vehicles:
                 bus.publish(f"vehicles/{sysid}", vehicle_payload(snapshot, sysid))
-        fresh = self.run.event_count - self._events_sent
+        fresh = snapshot.event_count - self._events_sent
         if fresh > 0:
             for event in snapshot.events[-min(fresh, 50):]:
                 bus.publish("events", event, qos=1)
-        self._events_sent = self.run.event_count
+        self._events_sent = snapshot.event_count

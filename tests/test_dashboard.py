@@ -21,7 +21,7 @@ from gcs_occupy.link.station import VehicleSnapshot
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.model import planning_to_geodetic, theta_to_yaw
 from gcs_occupy.planner import Planner, TrackState, VehicleState
-from gcs_occupy.service import Snapshot
+from gcs_occupy.runview import Snapshot
 
 MISSION_PATH = Path(__file__).resolve().parents[1] / "missions" / "paper_6_3.toml"
 ANSI = {"green": "\x1b[32m", "yellow": "\x1b[33m", "red": "\x1b[31m"}
