@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -29,6 +30,15 @@ def _positive(text: str) -> float:
     return value
 
 
+def _speedup(text: str) -> float:
+    if text.lower() == "max":
+        return math.inf
+    value = _positive(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite (or 'max'), got {text}")
+    return value
+
+
 def _run(args: argparse.Namespace) -> int:
     import asyncio
     from pathlib import Path
@@ -37,7 +47,8 @@ def _run(args: argparse.Namespace) -> int:
 
     options = RunOptions(
         mission_path=args.mission, connect=args.connect or [], backend=args.backend,
-        speedup=args.speedup, headless=args.headless,
+        speedup=args.speedup, lockstep=False if args.no_lockstep else None, seed=args.seed,
+        headless=args.headless,
         out_dir=Path(args.out) if args.out else None, signing_key=args.signing_key,
         flavour=args.flavour, mqtt=args.mqtt, mqtt_ca=args.mqtt_ca, no_adsb=args.no_adsb,
         max_duration_s=args.duration,
@@ -45,7 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.headless:
         from .live import run_with_log as runner
     else:
-        from .dashboard import run_with_dashboard as runner
+        from .live import run_with_dashboard as runner
     loop = asyncio.new_event_loop()
     stuck = False
     try:
@@ -121,8 +132,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="MAVLink library that flies the vehicles (mavsdk: PX4 only)")
-    p.add_argument("--speedup", type=_positive, default=1.0,
-                   help="mission time per wall second (the bundled fleet runs this fast too)")
+    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K|max",
+                   help="at most K mission seconds per wall second ('max': as fast as the "
+                        "ground station and the bundled fleet can, lockstep only); free "
+                        "running (--connect, --no-lockstep): exactly K, lowered when cycles "
+                        "fall behind")
+    p.add_argument("--no-lockstep", action="store_true",
+                   help="let the bundled fleet run free at --speedup instead of advancing "
+                        "only as the ground station grants (the default with pymavlink)")
+    p.add_argument("--seed", type=int, help="the bundled fleet's random seed (default: the "
+                                            "mission's [sim] seed)")
     p.add_argument("--headless", action="store_true",
                    help="no dashboard: log lines, exit when the mission ends")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<mission>-<UTC>)")

@@ -15,8 +15,10 @@ import math
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from gcs_occupy.mission import FLAVOURS, Fault, MissionError, load_mission
+from gcs_occupy.protocol import DONE_NAME, GRANT_NAME, LOCKSTEP_IDLE_EXIT_S, REFEREE_COMPID
 
 from .faults import FaultSpecError, parse_flag
 from .fleet import LINK_KINDS, run_fleet
@@ -59,8 +61,35 @@ def _ports(text: str) -> list[int]:
     return [_port(p) for p in text.split(",") if p.strip()]
 
 
+LOCKSTEP_HELP = f"""\
+lockstep (--lockstep): mission time advances only as far as the ground station grants.
+  grant  (ground station, system 255 -> fleet): NAMED_VALUE_INT name="{GRANT_NAME}",
+         time_boot_ms = mission time (ms) the fleet may run to, value = grant number
+  mark   (fleet -> ground station, on every link, after everything the step produced):
+         NAMED_VALUE_INT name="{DONE_NAME}" from component {REFEREE_COMPID},
+         time_boot_ms = mission time reached, value = the last grant number
+  While paused the fleet repeats its mark every 0.5 s; with no new grant for
+  --idle-exit seconds (default {LOCKSTEP_IDLE_EXIT_S:g}) it exits by itself. Without --lockstep
+  the fleet runs free at --speedup and ignores grants, so MAVSDK, MAVProxy and plain
+  pymavlink clients work unchanged. Referee judgements are sent either way as
+  NAMED_VALUE_INT from component {REFEREE_COMPID} of the vehicle concerned (J_KILL, J_MISS,
+  J_DOWN, ...; see gcs_occupy/protocol.py) beside the STATUSTEXT for people.
+"""
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="occupy sim", description="Run the bundled MAVLink SITL fleet of a mission.")
+    p = _Parser(prog="occupy sim", description="Run the bundled MAVLink SITL fleet of a mission.",
+                epilog=LOCKSTEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mission", help="mission file (TOML)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--link", choices=LINK_KINDS, default="udp",
@@ -76,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flavour", choices=FLAVOURS, help="autopilot flavour of every vehicle")
     p.add_argument("--speedup", type=_speedup, default=1.0,
                    help="mission time per wall time (K > 0, or 'max')")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance mission time only as the ground station grants (see below)")
+    p.add_argument("--idle-exit", type=_positive, default=LOCKSTEP_IDLE_EXIT_S, metavar="S",
+                   help="with --lockstep: exit after S wall seconds without a grant")
     p.add_argument("--seed", type=int, help="random seed (default: the mission's)")
     p.add_argument("--duration", type=float, help="stop after this many mission seconds")
     p.add_argument("--event-log", help="append the fleet's events (JSON lines) to this file")
@@ -108,6 +141,7 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
             mission, link=args.link, host=args.host, ports=args.ports, base_port=args.base_port,
             flavour=args.flavour, speedup=args.speedup, seed=args.seed, faults=faults,
             signing_key=args.signing_key, event_log=args.event_log,
+            lockstep=args.lockstep, idle_exit_s=args.idle_exit,
         )
         async with cm as fleet:
             for ep in fleet.endpoints:
@@ -117,16 +151,18 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
                   f"reported as ADSB_VEHICLE by every vehicle within "
                   f"{mission.sim.surveillance_range_m / 1000:g} km")
             speed = "max" if math.isinf(fleet.speedup) else f"{fleet.speedup:g}"
-            print(f"ready: {len(fleet.endpoints)} vehicles, speedup {speed}", flush=True)
+            pace = "lockstep" if args.lockstep else f"speedup {speed}"
+            print(f"ready: {len(fleet.endpoints)} vehicles, {pace}", flush=True)
+            waits: set[asyncio.Task[Any]] = {asyncio.create_task(stop.wait()),
+                                             asyncio.create_task(fleet.wait())}
             if args.duration is not None:
-                done = asyncio.create_task(
-                    fleet.run_until(lambda: fleet.world.t_s >= args.duration, math.inf, 0.05))
-                waiter = asyncio.create_task(stop.wait())
-                await asyncio.wait({done, waiter}, return_when=asyncio.FIRST_COMPLETED)
-                for task in (done, waiter):
-                    task.cancel()
-            else:
-                await stop.wait()
+                waits.add(asyncio.create_task(
+                    fleet.run_until(lambda: fleet.world.t_s >= args.duration, math.inf, 0.05)))
+            await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            for task in waits:
+                task.cancel()
+            if fleet.idle_exit:
+                print(f"no lockstep grant for {args.idle_exit:g} s: exiting", flush=True)
             stats = fleet.stats()
             print(f"stopped at t={fleet.world.t_s:.1f} s; links {stats['links']}; "
                   f"faults {stats['faults']}", flush=True)

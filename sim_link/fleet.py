@@ -39,6 +39,15 @@ from pathlib import Path
 from typing import IO, Any
 
 from gcs_occupy.mission import Fault, Mission, load_mission
+from gcs_occupy.protocol import (
+    DONE_NAME,
+    GRANT_NAME,
+    JUDGEMENT_WIRE,
+    LOCKSTEP_BEACON_S,
+    LOCKSTEP_IDLE_EXIT_S,
+    REFEREE_COMPID,
+    Judgement,
+)
 
 from .transport import Encoder, Link, TcpLink, UdpLink, signing_key
 from .world import World
@@ -49,6 +58,9 @@ LINK_KINDS = ("udp", "tcp", "shared")
 DEFAULT_BASE = {"udp": 14540, "tcp": 5760, "shared": 14550}
 MAX_CATCHUP_STEPS = 50
 """Physics steps run back to back before yielding to the event loop."""
+GCS_SYSID = 255
+"""Only this system's grants move a lockstepped fleet (SYSID_MYGCS)."""
+_JUDGEMENTS = frozenset(j.value for j in Judgement)
 
 
 @dataclass(frozen=True)
@@ -92,6 +104,8 @@ class FleetRunner:
         speedup: float = 1.0,
         signing_key_text: str | bytes | None = None,
         clock: Callable[[], float] = time.monotonic,
+        lockstep: bool = False,
+        idle_exit_s: float = LOCKSTEP_IDLE_EXIT_S,
     ) -> None:
         if link not in LINK_KINDS:
             raise ValueError(f"link must be one of {', '.join(LINK_KINDS)}, got {link!r}")
@@ -124,6 +138,18 @@ class FleetRunner:
         self.wall_s = 0.0
         self.overruns = 0
         world.link_stats_fn = self._link_stats
+        # Lockstep: mission time advances only as far as the ground station granted.
+        self.lockstep = lockstep
+        self.idle_exit_s = idle_exit_s
+        self.granted_t_s = 0.0
+        self.grant_seq = 0
+        self.grants = 0
+        self.idle_exit = False
+        self._granted = asyncio.Event()
+        self._last_grant_wall = clock()
+        self.referee_encoders = [Encoder(sid, self.key, compid=REFEREE_COMPID)
+                                 for sid in world.sysids]
+        world.event_sinks.append(self._judgement_out)
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -167,10 +193,9 @@ class FleetRunner:
             await ln.close()
 
     async def wait(self) -> None:
-        """Until the runner stops (its task ends)."""
+        """Until the runner stops (its task ends); cancelling the wait leaves it running."""
         if self._task is not None:
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            await asyncio.wait({self._task})
 
     async def run_until(self, predicate: Callable[[], bool], timeout_s: float,
                         poll_s: float = 0.01) -> bool:
@@ -186,6 +211,9 @@ class FleetRunner:
 
     def _deliver(self, i: int, msg: Any) -> None:
         w = self.world
+        if self.lockstep and msg.get_type() == "NAMED_VALUE_INT":
+            self._grant(msg)  # the control plane: never subject to the link's faults
+            return
         delay = w.faults.judge(w.sysids[i], w.t_s, "in")
         if delay is None:
             return
@@ -226,6 +254,51 @@ class FleetRunner:
         for ln in used:
             ln.flush()
 
+    def _grant(self, msg: Any) -> None:
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode("ascii", "replace")
+        if msg.get_srcSystem() != GCS_SYSID or name.rstrip("\x00") != GRANT_NAME:
+            self.counters["grant_ignored"] += 1
+            return
+        until_s = int(msg.time_boot_ms) / 1000.0
+        self._last_grant_wall = self.clock()
+        if until_s > self.granted_t_s:
+            self.granted_t_s = until_s
+            self.grant_seq = int(msg.value)
+            self.grants += 1
+            self._granted.set()
+
+    def _judgement_out(self, record: dict[str, Any]) -> None:
+        """A referee judgement as structured data (NAMED_VALUE_INT from the referee
+        component of the vehicle concerned); the STATUSTEXT beside it is for people."""
+        kind = record.get("event")
+        sysid = record.get("sysid")
+        if kind not in _JUDGEMENTS or not isinstance(sysid, int) or sysid <= 0:
+            return
+        i = self.world.index_by_sysid.get(sysid)
+        if i is None:
+            return
+        range_m = record.get("range_m")
+        value = round(range_m) if isinstance(range_m, int | float) else 0
+        frame = self.referee_encoders[i].encode("NAMED_VALUE_INT", {
+            "time_boot_ms": round(float(record["t_s"]) * 1000.0) & 0xFFFFFFFF,
+            "name": JUDGEMENT_WIRE[Judgement(kind)].encode("ascii"), "value": value})
+        if frame is not None and self.link_of:
+            self.link_of[i].send_frame(frame)
+
+    def mark(self) -> None:
+        """The end of a granted step, on every link after all it produced."""
+        w = self.world
+        for ln in self.links:
+            k = ln.indices[0]
+            frame = self.referee_encoders[k].encode("NAMED_VALUE_INT", {
+                # rounded, not truncated: 0.1 * 3 steps is 0.30000000000000004 or 0.2999...
+                "time_boot_ms": round(w.t_s * 1000.0) & 0xFFFFFFFF,
+                "name": DONE_NAME.encode("ascii"),
+                "value": self.grant_seq & 0x7FFFFFFF})
+            if frame is not None:
+                ln.send_frame(frame)
+            ln.flush()
+
     def _release_delayed(self) -> None:
         t = self.world.t_s
         while self._delay_in and self._delay_in[0][0] <= t:
@@ -255,7 +328,45 @@ class FleetRunner:
 
     # -- the clock ----------------------------------------------------------------------
 
+    async def _run_lockstep(self) -> None:
+        """Step only as far as granted; mark each granted step; repeat the mark while
+        paused; exit after ``idle_exit_s`` wall seconds without a new grant."""
+        w = self.world
+        dt = w.dt_s
+        cpu0 = time.process_time()
+        wall0 = self.clock()
+        try:
+            self.flush()
+            self.mark()
+            while not self._stopping.is_set():
+                if w.t_s + dt * 0.5 <= self.granted_t_s:
+                    while w.t_s + dt * 0.5 <= self.granted_t_s:
+                        w.step()
+                        if self._delay_in or self._delay_out:
+                            self._release_delayed()
+                        if len(w.outbox) > 200:
+                            self.flush()
+                    self.flush()
+                    self.mark()
+                    await asyncio.sleep(0)
+                    continue
+                self._granted.clear()
+                try:
+                    await asyncio.wait_for(self._granted.wait(), LOCKSTEP_BEACON_S)
+                except TimeoutError:
+                    if self.clock() - self._last_grant_wall >= self.idle_exit_s:
+                        log.warning("no lockstep grant for %.0f s: exiting", self.idle_exit_s)
+                        self.idle_exit = True
+                        return
+                    self.mark()  # a lost grant or mark must not stall the pair
+        finally:
+            self.cpu_s = time.process_time() - cpu0
+            self.wall_s = self.clock() - wall0
+
     async def _run(self) -> None:
+        if self.lockstep:
+            await self._run_lockstep()
+            return
         w = self.world
         dt = w.dt_s
         wall0 = self.clock()
@@ -343,6 +454,8 @@ async def run_fleet(
     event_log: str | Path | None = None,
     clock: Callable[[], float] = time.monotonic,
     wall_epoch_s: float | None = None,
+    lockstep: bool = False,
+    idle_exit_s: float = LOCKSTEP_IDLE_EXIT_S,
 ) -> AsyncIterator[FleetRunner]:
     """Start a fleet in this event loop; stops it (sockets closed, task ended) on exit."""
     m = _load(mission)
@@ -353,7 +466,8 @@ async def run_fleet(
         world.event_sinks.append(sink)
     key = signing_key if signing_key is not None else m.signing_key
     runner = FleetRunner(world, link=link, host=host, ports=ports, base_port=base_port,
-                         speedup=speedup, signing_key_text=key, clock=clock)
+                         speedup=speedup, signing_key_text=key, clock=clock,
+                         lockstep=lockstep, idle_exit_s=idle_exit_s)
     try:
         await runner.start()
         yield runner

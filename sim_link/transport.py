@@ -37,6 +37,7 @@ PROTECTED = frozenset({
     "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "MISSION_COUNT", "MISSION_ITEM",
     "MISSION_ITEM_INT", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MANUAL_CONTROL",
     "RC_CHANNELS_OVERRIDE", "SETUP_SIGNING", "FILE_TRANSFER_PROTOCOL",
+    "NAMED_VALUE_INT",  # the lockstep grant
 })
 
 _CLASSES: dict[str, Any] = {}
@@ -130,8 +131,9 @@ _LAYOUTS: dict[str, _Layout | None] = {}
 class Encoder:
     """One vehicle's MAVLink sender state: sysid, sequence, signing."""
 
-    def __init__(self, sysid: int, key: bytes | None = None, link_id: int = 0) -> None:
-        self.mav = mavlink.MAVLink(_NULL, srcSystem=sysid, srcComponent=1)
+    def __init__(self, sysid: int, key: bytes | None = None, link_id: int = 0,
+                 compid: int = 1) -> None:
+        self.mav = mavlink.MAVLink(_NULL, srcSystem=sysid, srcComponent=compid)
         self.errors = 0
         self.signed = key is not None
         if key is not None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..mission import Origin
 from ..model import geodetic_to_planning, yaw_to_theta
+from ..protocol import DONE_NAME, JUDGEMENT_BY_WIRE, REFEREE_COMPID, Judgement
 
 # ADSB_VEHICLE flags
 ADSB_FLAGS_VALID_COORDS, ADSB_FLAGS_VALID_ALTITUDE, ADSB_FLAGS_VALID_HEADING = 1, 2, 4
@@ -182,3 +183,29 @@ def gps_healthy(msg: Any) -> bool:
     """SYS_STATUS: the GPS sensor present, enabled and healthy."""
     bits = msg.onboard_control_sensors_present & msg.onboard_control_sensors_enabled
     return bool(bits & msg.onboard_control_sensors_health & SENSOR_GPS)
+
+
+@dataclass(frozen=True)
+class RefereeMessage:
+    """A NAMED_VALUE_INT from the fleet's referee component (gcs_occupy.protocol): a step
+    mark (``judgement`` None) or a judgement about system ``sysid``."""
+
+    sysid: int
+    t_s: float
+    judgement: Judgement | None
+    value: int
+
+
+def referee_message(msg: Any) -> RefereeMessage | None:
+    """The referee's message in ``msg``, or None when it is not one (or not understood)."""
+    if msg.get_srcComponent() != REFEREE_COMPID or msg.get_type() != "NAMED_VALUE_INT":
+        return None
+    raw = msg.name
+    name = (raw if isinstance(raw, str) else bytes(raw).decode("ascii", "replace")).rstrip("\x00")
+    t_s = int(msg.time_boot_ms) / 1000.0
+    if name == DONE_NAME:
+        return RefereeMessage(msg.get_srcSystem(), t_s, None, int(msg.value))
+    kind = JUDGEMENT_BY_WIRE.get(name)
+    if kind is None:
+        return None
+    return RefereeMessage(msg.get_srcSystem(), t_s, kind, int(msg.value))

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..mission import Origin
 from ..model import planning_to_geodetic
+from ..protocol import GRANT_NAME
 from .flavour import ARDUCOPTER, ARDUPLANE, PX4, ModeRequest
 
 # MAV_CMD
@@ -69,6 +70,13 @@ def command_long(target: int, command: int, *params: float, confirmation: int = 
 def heartbeat_gcs() -> Outbound:
     return Outbound("HEARTBEAT", {"type": 6, "autopilot": 8, "base_mode": 0, "custom_mode": 0,
                                   "system_status": 4})
+
+
+def lockstep_grant(until_s: float, seq: int) -> Outbound:
+    """Let a lockstepped fleet advance to ``until_s`` mission seconds (gcs_occupy.protocol)."""
+    return Outbound("NAMED_VALUE_INT", {
+        "time_boot_ms": round(until_s * 1000.0) & 0xFFFFFFFF,
+        "name": GRANT_NAME.encode("ascii"), "value": seq & 0x7FFFFFFF})
 
 
 def arm(target: int, armed: bool = True) -> Outbound:

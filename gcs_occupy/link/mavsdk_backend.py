@@ -22,7 +22,7 @@ from typing import Any
 from ..clock import MissionClock
 from ..mission import Origin
 from . import convert
-from .convert import Position
+from .convert import Position, referee_message
 from .encode import Guidance
 from .flavour import PX4
 from .relay import TlogRelay
@@ -32,6 +32,7 @@ from .station import (
     CommandTimeout,
     CommandUnsupported,
     EventSink,
+    JudgementSink,
     TrackSink,
     VehicleSnapshot,
 )
@@ -284,7 +285,8 @@ class MavsdkStation:
     def __init__(self, origin: Origin, clock: MissionClock, *, setpoint_rate_hz: float = 10.0,
                  on_event: EventSink | None = None, on_track: TrackSink | None = None,
                  signing_passphrase: str | None = None,
-                 tlog: Callable[[bytes], None] | None = None) -> None:
+                 tlog: Callable[[bytes], None] | None = None,
+                 on_judgement: JudgementSink | None = None) -> None:
         if signing_passphrase:
             raise ValueError("MAVSDK has no MAVLink 2 signing (MAVSDK#1060): "
                              "use --backend pymavlink with a signing key")
@@ -293,6 +295,7 @@ class MavsdkStation:
         self.setpoint_rate_hz = setpoint_rate_hz
         self.on_event = on_event or (lambda event: None)
         self.on_track = on_track or (lambda track, sysid: None)
+        self.on_judgement = on_judgement or (lambda sysid, kind, t_s, value: None)
         self._mavsdk: Any = None
         self._vehicles: dict[int, MavsdkVehicle] = {}
         self.counters_failed = 0
@@ -327,13 +330,19 @@ class MavsdkStation:
         parsed = parse_link_url(url)
         target = mavsdk_url(url)
         if self.tlog is not None and parsed.kind in ("udpin", "udpout"):
-            relay = TlogRelay(parsed, self.tlog)
+            relay = TlogRelay(parsed, self.tlog, self._from_relay)
             target = await relay.open()
             self._relays.append(relay)
         elif self.tlog is not None:
             self.event("tlog_unavailable", 0, link=url, reason="MAVSDK over TCP is not relayed")
         await self._instance().add_any_connection(target)
         return target
+
+    def _from_relay(self, msg: Any) -> None:
+        """Judgements the relay saw (MAVSDK itself drops NAMED_VALUE_INT)."""
+        ref = referee_message(msg)
+        if ref is not None and ref.judgement is not None and ref.sysid in self._vehicles:
+            self.on_judgement(ref.sysid, ref.judgement, ref.t_s, ref.value)
 
     async def start(self) -> None:
         self._watchdog = asyncio.create_task(self._watch(), name="mavsdk watchdog")

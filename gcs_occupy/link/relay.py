@@ -31,11 +31,13 @@ class _Side(asyncio.DatagramProtocol):
 class TlogRelay:
     """Vehicle link <-> MAVSDK on ``udpin://127.0.0.1:<inner_port>``, every message logged."""
 
-    def __init__(self, url: LinkUrl, tlog: Callable[[bytes], None]) -> None:
+    def __init__(self, url: LinkUrl, tlog: Callable[[bytes], None],
+                 on_message: Callable[[Any], None] | None = None) -> None:
         if url.kind not in ("udpin", "udpout"):
             raise ValueError(f"the tlog relay handles UDP links, not {url.kind}")
         self.url = url
         self.tlog = tlog
+        self.on_message = on_message  # every message from the vehicle, parsed
         self.inner_port = free_udp_ports(1)[0]
         self._vehicle: Peer | None = (url.host, url.port) if url.kind == "udpout" else None
         self._outer: asyncio.DatagramTransport | None = None
@@ -60,6 +62,8 @@ class TlogRelay:
         for msg in messages:
             if msg.get_type() != "BAD_DATA":
                 self.tlog(bytes(msg.get_msgbuf()))
+                if direction == "in" and self.on_message is not None:
+                    self.on_message(msg)
 
     def _from_vehicle(self, data: bytes, addr: Peer) -> None:
         self._vehicle = addr

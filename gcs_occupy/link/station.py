@@ -23,8 +23,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ..clock import MissionClock
+from ..clock import AnyClock
 from ..mission import Origin
+from ..protocol import REFEREE_COMPID, Judgement
 from . import encode
 from .convert import (
     LANDED_IN_AIR,
@@ -35,6 +36,7 @@ from .convert import (
     fix_from_global,
     gps_healthy,
     positions_from_fixes,
+    referee_message,
     track_from_adsb,
 )
 from .encode import Guidance, Outbound
@@ -68,6 +70,8 @@ STREAMS_HZ = {33: 10.0, 32: 10.0, 1: 1.0, 245: 1.0, 246: 2.0,
 VELOCITY_FRESH_S = 1.0
 EventSink = Callable[[dict[str, Any]], None]
 TrackSink = Callable[[Track, int], None]
+JudgementSink = Callable[[int, Judgement, float, int], None]
+"""(sysid, judgement, mission t_s as the fleet stamped it, value: range in m or 0)."""
 
 
 class CommandError(Exception):
@@ -252,13 +256,14 @@ class GroundStation:
     def __init__(
         self,
         origin: Origin,
-        clock: MissionClock,
+        clock: AnyClock,
         *,
         signing_passphrase: str | None = None,
         setpoint_rate_hz: float = 10.0,
         on_event: EventSink | None = None,
         on_track: TrackSink | None = None,
         tlog: Callable[[bytes], None] | None = None,
+        on_judgement: JudgementSink | None = None,
     ) -> None:
         self.origin = origin
         self.clock = clock
@@ -277,6 +282,11 @@ class GroundStation:
         self._unknown_warned: set[str] = set()
         self._tasks: list[asyncio.Task[None]] = []
         self.discovered = asyncio.Event()
+        self.on_judgement = on_judgement or (lambda sysid, kind, t_s, value: None)
+        # Lockstep: the last step mark (mission s) each transport delivered.
+        self.marks: dict[int, float] = {}
+        self.marked = asyncio.Event()
+        self._grant_seq = 0
         self._handlers: dict[str, Callable[[Any, MavlinkVehicle | None, int], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "GLOBAL_POSITION_INT": self._on_global_position,
@@ -364,6 +374,19 @@ class GroundStation:
         for transport in self.transports:
             self.send(message, transport)
 
+    # -- lockstep ---------------------------------------------------------------------
+    def grant(self, until_s: float) -> None:
+        """Let a lockstepped fleet run to ``until_s`` (on every link; grants are absolute,
+        so repeating one is harmless)."""
+        self._grant_seq += 1
+        self.broadcast(encode.lockstep_grant(until_s, self._grant_seq))
+
+    def marked_until(self) -> float | None:
+        """The mission time every lockstepped link has reached (None before all marked)."""
+        if len(self.marks) < len(self.transports) or not self.marks:
+            return None
+        return min(self.marks.values())
+
     async def command(self, vehicle: MavlinkVehicle, message: Outbound, timeout_s: float,
                       retries: int) -> int:
         command = int(message.fields["command"])
@@ -377,11 +400,11 @@ class GroundStation:
             self._pending.setdefault(key, []).append(pending)
             vehicle.send(Outbound(message.name, fields))
             try:
-                result = await asyncio.wait_for(asyncio.shield(pending.future), timeout_s)
+                result = await self.clock.wait_reply(pending.future, timeout_s)
                 while result == 5:  # IN_PROGRESS: the final ACK follows
                     pending = _Pending(loop.create_future(), command)
                     self._pending.setdefault(key, []).append(pending)
-                    result = await asyncio.wait_for(pending.future, 5.0)
+                    result = await self.clock.wait_reply(pending.future, 5.0)
             except TimeoutError:
                 self._drop_pending(key, pending)
                 self.counters["command_retries"] += 1
@@ -502,6 +525,9 @@ class GroundStation:
             self.tlog(bytes(msg.get_msgbuf()))
         self.counters["received"] += 1
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if compid == REFEREE_COMPID and name == "NAMED_VALUE_INT":
+            self._on_referee(msg, sysid, transport, peer)
+            return
         vehicle = self.vehicles.get(sysid)
         if vehicle is None and name == "HEARTBEAT" and compid == 1:
             vehicle = self._discover(msg, sysid, transport, peer)
@@ -535,6 +561,26 @@ class GroundStation:
         for message_id, rate_hz in STREAMS_HZ.items():
             vehicle.send(encode.message_interval(sysid, message_id, rate_hz))
         return vehicle
+
+    def _on_referee(self, msg: Any, sysid: int, transport: Transport, peer: Peer) -> None:
+        """The fleet's control plane: step marks and judgements (gcs_occupy.protocol)."""
+        ref = referee_message(msg)
+        if ref is None:
+            self.counters["referee_unknown"] += 1
+            return
+        if ref.judgement is None:
+            key = id(transport)
+            if ref.t_s >= self.marks.get(key, -1.0):
+                self.marks[key] = ref.t_s
+                self.marked.set()
+            return
+        vehicle = self.vehicles.get(sysid)
+        # Believed only from the link (and peer) the vehicle was discovered on.
+        if vehicle is None or vehicle.transport is not transport or peer != vehicle.peer:
+            self.counters["referee_rejected"] += 1
+            return
+        self.counters["judgements"] += 1
+        self.on_judgement(sysid, ref.judgement, ref.t_s, ref.value)
 
     def _on_heartbeat(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
         if vehicle is None or compid != 1:
