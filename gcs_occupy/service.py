@@ -19,18 +19,18 @@ import logging
 import math
 import operator
 import os
-import re
 import signal
 import sys
+import time
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .clock import MissionClock
+from .clock import AnyClock, LockstepClock, MissionClock, settle
 from .link.convert import Track, track_from_report
 from .link.station import CommandError, GroundStation, VehicleSnapshot
 from .link.transport import LinkUrlError, parse_link_url
@@ -38,15 +38,20 @@ from .mission import Mission, load_mission
 from .model import pairwise_distances
 from .planner import Decision, Phase, Planner, Setpoint, TrackState, VehicleState
 from .ports import free_udp_ports
+from .protocol import (
+    LOCKSTEP_BEACON_S,
+    LOSS_BY_JUDGEMENT,
+    RELEASE_RESULTS,
+    Judgement,
+    LossCause,
+)
 from .record import RunRecorder, default_run_dir
+from .runview import WEIGHT_KEYS, Snapshot
 from .tracks import TrackTable
 
 log = logging.getLogger(__name__)
 
 OUTCOMES = ("target_destroyed", "timeout", "aborted", "fleet_lost", "interrupted")
-_KILL_TEXT = re.compile(r"^Target .* destroyed", re.IGNORECASE)
-_MISS_TEXT = re.compile(r"^Missile missed", re.IGNORECASE)
-_SHOT_DOWN_TEXT = re.compile(r"Hit by enemy missile", re.IGNORECASE)
 _EGRESS_S = 5.0  # mission seconds flown away from the target before a kill ends the run
 _DISCOVERY_TIMEOUT_S = 30.0
 
@@ -60,7 +65,9 @@ class RunOptions:
     mission_path: str
     connect: list[str] = field(default_factory=list)
     backend: str = "pymavlink"
-    speedup: float = 1.0
+    speedup: float = 1.0  # a cap in lockstep (inf: as fast as both sides can)
+    lockstep: bool | None = None  # None: lockstep exactly when flying the bundled fleet
+    seed: int | None = None  # the bundled fleet's seed (default: the mission's)
     headless: bool = False
     out_dir: Path | None = None
     signing_key: str | None = None
@@ -89,27 +96,15 @@ class ReleaseEntry:
                 **({"error": self.error} if self.error else {})}
 
 
-@dataclass
-class Snapshot:
-    """What the dashboard and the bus read: the latest cycle, vehicles and events."""
-
-    mission: Mission
-    t_s: float = 0.0
-    wall_s: float = 0.0
-    speedup: float = 1.0
-    decision: Decision | None = None
-    vehicles: dict[int, VehicleSnapshot] = field(default_factory=dict)
-    tracks: list[tuple[Track, float, bool]] = field(default_factory=list)  # track, age, coast
-    events: list[dict[str, Any]] = field(default_factory=list)
-    bus_state: str = "off"
-    outcome: str | None = None
-
-
 class Engagement:
-    """One run: the loop and its bookkeeping. Build with :func:`run_mission`."""
+    """One run: the loop and its bookkeeping. Build with :func:`run_mission`.
+
+    It publishes ``snapshot`` (:class:`~.runview.Snapshot`) to the operator surfaces and
+    is their :class:`~.runview.RunControl`.
+    """
 
     def __init__(self, mission: Mission, options: RunOptions, recorder: RunRecorder,
-                 clock: MissionClock) -> None:
+                 clock: AnyClock) -> None:
         self.mission = mission
         self.options = options
         self.recorder = recorder
@@ -154,31 +149,40 @@ class Engagement:
         self.snapshot.events.append(record)
         del self.snapshot.events[:-200]
         self.event_count += 1
+        self.snapshot.event_count = self.event_count
         kind, sysid = record.get("event"), record.get("sysid")
-        if kind == "statustext" and isinstance(sysid, int):
-            self._on_statustext(sysid, str(record.get("text", "")))
-        elif kind == "link_lost" and isinstance(sysid, int) and sysid in self.missiles:
+        if kind == "link_lost" and isinstance(sysid, int) and sysid in self.missiles:
             self.link_drops.append({"sysid": sysid, "t_s": record["t_s"]})
-            if sysid in self._shot_down:
-                self._record_loss(sysid, "shot_down")
-            else:
+            if sysid not in self._shot_down:
                 self._silent_since.setdefault(sysid, self.clock.now())
         elif kind == "link_regained" and isinstance(sysid, int):
             self._silent_since.pop(sysid, None)
 
-    def _on_statustext(self, sysid: int, text: str) -> None:
-        if _KILL_TEXT.search(text):
-            self._judge_release(sysid, True)
+    def on_judgement(self, sysid: int, kind: Judgement, t_s: float, value: int) -> None:
+        """A referee judgement (structured, from the link the vehicle was discovered on;
+        STATUSTEXT is only logged)."""
+        if sysid not in self.missiles:
+            return
+        record: dict[str, Any] = {"event": "judgement", "t_s": round(t_s, 3), "sysid": sysid,
+                                  "judgement": kind.value}
+        if value:
+            record["range_m"] = value
+        self.event(record)
+        hit = RELEASE_RESULTS.get(kind)
+        if hit is not None:
+            self._judge_release(sysid, hit)
+        if kind is Judgement.TARGET_DESTROYED:
             if self.snapshot.decision is not None and self.snapshot.decision.track_id is not None:
                 self.destroyed_tracks.add(self.snapshot.decision.track_id)
                 # Stop coasting it; the planner keeps seeing it once, marked destroyed.
                 self.tracks.remove(self.snapshot.decision.track_id)
             if self.kill_t is None:
-                self.kill_t = self.clock.now()
-        elif _MISS_TEXT.search(text):
-            self._judge_release(sysid, False)
-        elif _SHOT_DOWN_TEXT.search(text):
-            self._shot_down[sysid] = self.clock.now()
+                self.kill_t = t_s
+        cause = LOSS_BY_JUDGEMENT.get(kind)
+        if cause is not None:
+            self._shot_down[sysid] = t_s
+            self._silent_since[sysid] = t_s
+            self._record_loss(sysid, cause)
 
     def _judge_release(self, sysid: int, hit: bool) -> None:
         for entry in reversed(self.releases):
@@ -187,12 +191,12 @@ class Engagement:
                 self.event({"event": "release_judged", "sysid": sysid, "hit": hit})
                 return
 
-    def _record_loss(self, sysid: int, cause: str) -> None:
+    def _record_loss(self, sysid: int, cause: LossCause) -> None:
         if sysid in self._lost or sysid not in self.missiles:
             return
         self._lost.add(sysid)
         since = self._silent_since.pop(sysid, self.clock.now())
-        self.losses.append({"sysid": sysid, "t_s": round(since, 2), "cause": cause})
+        self.losses.append({"sysid": sysid, "t_s": round(since, 2), "cause": cause.value})
 
     def on_track(self, track: Track, reporter: int) -> None:
         if self.options.no_adsb and track.source == "adsb":
@@ -233,6 +237,37 @@ class Engagement:
         if track.track_id not in self.destroyed_tracks:
             self.tracks.update(track, float(seen_t))
         return None
+
+    # -- the operator's control (runview.RunControl) -------------------------------------
+    def _operator_command(self, command: str, source: str) -> None:
+        self.event({"event": "operator_command", "command": command, "source": source})
+
+    def pause(self, source: str) -> None:
+        self.planner.pause()
+        self._operator_command("pause", source)
+
+    def resume(self, source: str) -> None:
+        self.planner.resume()
+        self._operator_command("resume", source)
+
+    def abort(self, source: str) -> None:
+        self.planner.abort()
+        self._operator_command("abort", source)
+
+    def set_weights(self, weights: Mapping[str, float], source: str) -> str | None:
+        unknown = sorted(set(weights) - set(WEIGHT_KEYS))
+        if unknown:
+            return f"set_weights: unknown weight {unknown[0]!r}; known: {', '.join(WEIGHT_KEYS)}"
+        try:
+            self.planner.set_weights(**weights)
+        except ValueError as exc:
+            return f"set_weights: {exc}"
+        self._operator_command("set_weights", source)
+        return None
+
+    def bus_state(self, state: str, detail: str) -> None:
+        self.snapshot.bus_state = state
+        self.event({"event": "bus", "state": state, **({"detail": detail} if detail else {})})
 
     # -- tasks ------------------------------------------------------------------------
     def _spawn(self, coro: Any, name: str) -> asyncio.Task[Any]:
@@ -325,6 +360,8 @@ class Engagement:
         self._bookkeep(decision, states, t)
         self.snapshot.t_s, self.snapshot.wall_s = t, self.clock.wall_elapsed()
         self.snapshot.decision, self.snapshot.vehicles = decision, snaps
+        self.snapshot.release_count, self.snapshot.loss_count = len(self.releases), len(
+            self.losses)
         target = next((tr for tr in tracks if tr.track_id == decision.track_id), None)
         self.recorder.cycle(cycle_record(decision, states, target))
         for listener in self.listeners:
@@ -393,7 +430,7 @@ class Engagement:
         t = decision.t_s
         for sysid, since in list(self._silent_since.items()):
             if t - since >= self.loss_after_s:
-                self._record_loss(sysid, "link_lost")  # also forgets the silence
+                self._record_loss(sysid, LossCause.LINK_LOST)  # also forgets the silence
         if decision.phase is Phase.ABORT:
             return "aborted"
         if self.kill_t is not None and t - self.kill_t >= _EGRESS_S:
@@ -424,9 +461,11 @@ class Engagement:
             "mission_time_s": round(self.clock.now(), 2),
             "wall_time_s": round(wall, 2),
             "time_factor": round(self.clock.now() / wall, 2),
-            "speedup": self.clock.speedup,
+            "speedup": "max" if math.isinf(self.clock.speedup) else self.clock.speedup,
+            "lockstep": self.clock.lockstep,
             "cycles": self.cycles,
             "late_cycles": self.late_cycles,
+            "late_fraction": round(self.late_cycles / max(self.cycles, 1), 4),
             "backend": self.options.backend,
         }
 
@@ -491,6 +530,71 @@ def cycle_record(decision: Decision, states: list[VehicleState],
     }
 
 
+# -- lockstep ----------------------------------------------------------------------------
+LOCKSTEP_STALL_S = 30.0
+"""Wall seconds without a step mark before a lockstepped run gives up on the fleet."""
+
+
+class Lockstep:
+    """Grants the bundled fleet one planning period at a time (gcs_occupy.protocol).
+
+    ``step(t)`` paces to the speed-up cap, grants ``t``, waits until every link has marked
+    ``t`` (everything the fleet produced up to ``t`` has then been received, in order),
+    moves the clock there and lets every woken task send before returning.
+    """
+
+    def __init__(self, station: GroundStation, clock: LockstepClock, period_s: float,
+                 alive: Callable[[], bool]) -> None:
+        self.station = station
+        self.clock = clock
+        self.period_s = period_s
+        self.alive = alive
+        self.steps = 0
+
+    async def _marked(self, until_s: float, stall_s: float, regrant: bool) -> float:
+        station = self.station
+        last_progress = time.monotonic()
+        seen = station.marked_until()
+        while seen is None or seen < until_s - 1e-6:
+            station.marked.clear()
+            try:
+                await asyncio.wait_for(station.marked.wait(), LOCKSTEP_BEACON_S)
+            except TimeoutError:
+                if not self.alive():
+                    raise RunError("the bundled fleet exited") from None
+                if time.monotonic() - last_progress > stall_s:
+                    raise RunError(f"the bundled fleet sent no lockstep mark for "
+                                   f"{stall_s:g} s") from None
+                if regrant:
+                    station.grant(until_s)  # a lost grant must not stall the pair
+            now_seen = station.marked_until()
+            if now_seen != seen:
+                last_progress = time.monotonic()
+            seen = now_seen
+        return seen
+
+    async def start(self, timeout_s: float) -> None:
+        """Wait for the first mark on every link (the fleet repeats it while paused)."""
+        self.clock.advance_to(await self._marked(0.0, timeout_s, regrant=False))
+
+    async def step(self, until_s: float) -> None:
+        until_s = round(until_s * 1000.0) / 1000.0
+        cap = self.clock.speedup
+        if math.isfinite(cap):
+            await asyncio.sleep(max(0.0, until_s / cap - self.clock.wall_elapsed()))
+        self.station.grant(until_s)
+        self.clock.advance_to(await self._marked(until_s, LOCKSTEP_STALL_S, regrant=True))
+        self.steps += 1
+        await settle()
+
+    async def discover(self, count: int, timeout_s: float) -> list[int]:
+        """Step until ``count`` vehicles are known, at most ``timeout_s`` mission seconds."""
+        vehicles = self.station.vehicles
+        while len(vehicles) < count and self.clock.now() < timeout_s:
+            await self.step(self.clock.now() + self.period_s)
+        return sorted(vehicles)
+
+
 # -- the bundled fleet -------------------------------------------------------------------
 class BundledFleet:
     """``python -m sim_link`` as a subprocess, ready when it says so, stopped at the end."""
@@ -498,8 +602,11 @@ class BundledFleet:
     def __init__(self, mission_path: str, ports: list[int], options: RunOptions,
                  event_log: Path) -> None:
         self.args = [sys.executable, "-m", "sim_link", mission_path,
-                     "--ports", ",".join(map(str, ports)), "--speedup", repr(options.speedup),
-                     "--event-log", str(event_log)]
+                     "--ports", ",".join(map(str, ports)), "--event-log", str(event_log)]
+        speed = "max" if math.isinf(options.speedup) else repr(options.speedup)
+        self.args += ["--lockstep"] if options.lockstep else ["--speedup", speed]
+        if options.seed is not None:
+            self.args += ["--seed", str(options.seed)]
         if options.flavour:
             self.args += ["--flavour", options.flavour]
         if options.signing_key:
@@ -524,6 +631,9 @@ class BundledFleet:
                 self.lines.append(line.rstrip())
                 if line.startswith("ready:"):
                     return
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
 
     async def stop(self) -> None:
         if self.proc is None or self.proc.returncode is not None:
@@ -572,9 +682,19 @@ async def run_mission(options: RunOptions,
             parse_bus_url(options.mqtt)
         except BusUrlError as exc:
             raise RunError(f"--mqtt {exc}") from None
+    bundled = not options.connect
+    if options.lockstep is None:
+        # MAVSDK keeps its own wall-clock timers and threads: it flies free running.
+        options.lockstep = bundled and options.backend == "pymavlink"
+    if options.lockstep and not bundled:
+        raise RunError("lockstep needs the bundled fleet (drop --connect, or add --no-lockstep)")
+    if not options.lockstep and math.isinf(options.speedup):
+        raise RunError("--speedup max needs lockstep with the bundled fleet; "
+                       "a free-running run needs a finite speed-up")
     folder = options.out_dir or default_run_dir(mission.name)
     recorder = RunRecorder(folder)
-    clock = MissionClock(options.speedup)
+    clock: AnyClock = (LockstepClock(options.speedup) if options.lockstep
+                       else MissionClock(options.speedup))
     run = Engagement(mission, options, recorder, clock)
     key = options.signing_key or mission.signing_key
     fleet: BundledFleet | None = None
@@ -590,15 +710,19 @@ async def run_mission(options: RunOptions,
         if options.backend == "mavsdk":
             from .link.mavsdk_backend import MavsdkStation
 
+            if not isinstance(clock, MissionClock):
+                raise RunError("MAVSDK keeps its own wall-clock timers: --backend mavsdk "
+                               "flies free running (add --no-lockstep)")
             run.backend = MavsdkStation(mission.origin, clock,
                                         setpoint_rate_hz=mission.planner.setpoint_rate_hz,
                                         on_event=run.event, on_track=run.on_track,
-                                        signing_passphrase=key, tlog=recorder.tlog)
+                                        signing_passphrase=key, tlog=recorder.tlog,
+                                        on_judgement=run.on_judgement)
         else:
             run.backend = GroundStation(mission.origin, clock, signing_passphrase=key,
                                         setpoint_rate_hz=mission.planner.setpoint_rate_hz,
                                         on_event=run.event, on_track=run.on_track,
-                                        tlog=recorder.tlog)
+                                        tlog=recorder.tlog, on_judgement=run.on_judgement)
         urls = list(options.connect)
         if not urls:
             ports = free_udp_ports(len(mission.uavs))
@@ -624,8 +748,16 @@ async def run_mission(options: RunOptions,
             bridge.bus = bus
             run.listeners.append(bridge.publish)
             bus_task = asyncio.create_task(bus.run(), name="mqtt bus")
-        found = await run.backend.wait_for_vehicles(len(mission.uavs),
-                                                    options.discovery_timeout_s)
+        period = 1.0 / mission.planner.rate_hz
+        driver: Lockstep | None = None
+        if isinstance(clock, LockstepClock):
+            assert fleet is not None
+            driver = Lockstep(run.backend, clock, period, fleet.alive)
+            await driver.start(options.discovery_timeout_s)
+            found = await driver.discover(len(mission.uavs), options.discovery_timeout_s)
+        else:
+            found = await run.backend.wait_for_vehicles(len(mission.uavs),
+                                                        options.discovery_timeout_s)
         missing = [u.sysid for u in mission.uavs if u.sysid not in found]
         if not found:
             raise RunError(f"no vehicle answered on {', '.join(urls)} within "
@@ -637,7 +769,6 @@ async def run_mission(options: RunOptions,
             run.event({"event": "unknown_vehicles_ignored", "sysids": extra})
         if on_ready is not None:
             on_ready(run)
-        period = 1.0 / mission.planner.rate_hz
         next_t = clock.now()
         while not stop.is_set():
             decision = run.cycle()
@@ -645,6 +776,10 @@ async def run_mission(options: RunOptions,
             if result is not None:
                 outcome = result
                 break
+            if driver is not None:
+                await settle()  # what this cycle sends goes before the grant
+                await driver.step(decision.t_s + period)
+                continue
             next_t += period
             if clock.now() > next_t + period:  # fell behind: say so, do not try to catch up
                 run.late_cycles += 1
