@@ -25,9 +25,11 @@ assess: $(STAMP)
 test: $(STAMP)
 	bash tools/test.sh
 
+# ruff, strict mypy, and the import-linter contracts of pyproject.toml (the layers).
 lint: $(STAMP)
 	$(BIN)/ruff check gcs_occupy sim_link tests tools
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench_model.py
