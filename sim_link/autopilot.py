@@ -25,17 +25,16 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
-from gcs_occupy.mission import Uav
+import numpy as np
+
+from gcs_occupy.mission import Mission, Uav
 from gcs_occupy.model import geodetic_to_planning, theta_to_yaw
 
 from . import physics as ph
 from .params import INT8, INT16, INT32, REAL32, Param, ParamStore
-from .telemetry import DATA_STREAM_GROUPS, NAMES_BY_ID, ONE_SHOT, STREAMS
-
-if TYPE_CHECKING:
-    from .world import World
+from .telemetry import DATA_STREAM_GROUPS, NAMES_BY_ID, ONE_SHOT, STREAMS, Streams
 
 log = logging.getLogger(__name__)
 
@@ -113,6 +112,38 @@ def _int(value: Any, default: int | None = None) -> int | None:
     return round(f)
 
 
+class AutopilotHost(Protocol):
+    """What an autopilot needs from the world around it (:class:`sim_link.world.World`)."""
+
+    mission: Mission
+    speedup: float
+    streams: Streams
+    home_x_m: np.ndarray
+    home_y_m: np.ndarray
+    home_alt_m: np.ndarray
+
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def boot_ms(self) -> int: ...
+    @property
+    def state(self) -> ph.FleetState: ...
+    @property
+    def gps_bad(self) -> np.ndarray: ...
+    def wall_ns(self) -> int: ...
+    def emit(self, i: int, name: str, fields: dict[str, Any]) -> None: ...
+    def statustext(self, i: int, text: str, severity: int = 6, force: bool = False) -> None: ...
+    def event(self, i: int, kind: str, fields: dict[str, Any]) -> None: ...
+    def count(self, what: str, n: int = 1) -> None: ...
+    def count_unknown(self, name: str) -> None: ...
+    def link_stats(self, i: int) -> tuple[int, int]: ...
+    def send_now(self, i: int, name: str) -> None: ...
+    def release(self, i: int) -> None: ...
+    def to_geodetic(self, x_m: float, y_m: float, alt_m: float
+                    ) -> tuple[float, float, float]: ...
+    def home_geodetic(self, i: int) -> tuple[float, float, float]: ...
+
+
 @dataclass
 class Command:
     """A COMMAND_LONG or COMMAND_INT, unpacked (lat/lon of COMMAND_INT in degrees)."""
@@ -148,7 +179,7 @@ class Autopilot:
     flavour = "generic"
     mav_autopilot = 0
 
-    def __init__(self, world: World, index: int, uav: Uav) -> None:
+    def __init__(self, world: AutopilotHost, index: int, uav: Uav) -> None:
         self.world = world
         self.i = index
         self.uav = uav
@@ -276,7 +307,11 @@ class Autopilot:
         pass
 
     def _param_changed(self, name: str, value: float) -> None:
-        """Airframe-limit parameters change the physics limits at once."""
+        """Airframe-limit parameters change the physics limits at once; SIM_SPEEDUP the
+        whole fleet's pace (ArduPilot SITL's name; 0 = as fast as it can)."""
+        if name == "SIM_SPEEDUP":
+            self.world.speedup = value
+            return
         s, i = self.state, self.i
         target = self.limit_params().get(name)
         if target == "v_min":
@@ -1325,7 +1360,8 @@ class ArduPlaneAutopilot(Autopilot):
         return channel == self.world.mission.sim.weapon_channel and pwm is not None and pwm >= 1500
 
 
-def make_autopilot(world: World, index: int, uav: Uav, flavour: str | None = None) -> Autopilot:
+def make_autopilot(world: AutopilotHost, index: int, uav: Uav, flavour: str | None = None
+                   ) -> Autopilot:
     kind = flavour or uav.flavour
     if kind == "px4":
         return Px4Autopilot(world, index, uav)

@@ -25,6 +25,7 @@ import numpy as np
 
 from gcs_occupy.mission import Mission
 from gcs_occupy.model import radar_sector, wrap_pi
+from gcs_occupy.protocol import Judgement as Kind
 
 from .physics import FleetState
 from .target import Target
@@ -38,17 +39,20 @@ SEV_ALERT, SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 1, 2, 4, 5, 6
 
 @dataclass
 class Judgement:
-    """One referee decision: a STATUSTEXT on vehicle ``index`` and an event-log record."""
+    """One referee decision: a STATUSTEXT on vehicle ``index`` and an event-log record.
+
+    ``kind`` is a :class:`gcs_occupy.protocol.Judgement` (a ``str``): the record's ``event``.
+    """
 
     t_s: float
-    kind: str
+    kind: Kind
     index: int
     text: str
     severity: int
     fields: dict[str, Any] = field(default_factory=dict)
 
     def record(self, sysid: int) -> dict[str, Any]:
-        return {"t_s": round(self.t_s, 3), "event": self.kind, "sysid": sysid,
+        return {"t_s": round(self.t_s, 3), "event": self.kind.value, "sysid": sysid,
                 "text": self.text, **self.fields}
 
 
@@ -77,13 +81,13 @@ class Referee:
         ours = self.mission.ours
         base = {"uav": self.mission.uavs[i].name}
         if not state.alive[i]:
-            return Judgement(t_s, "release_ignored", i, "Release: vehicle destroyed", SEV_WARNING,
-                             base)
+            return Judgement(t_s, Kind.RELEASE_IGNORED, i, "Release: vehicle destroyed",
+                             SEV_WARNING, base)
         if self.missiles[i] <= 0:
-            return Judgement(t_s, "release_empty", i, "Release refused: no missiles left",
+            return Judgement(t_s, Kind.RELEASE_EMPTY, i, "Release refused: no missiles left",
                              SEV_WARNING, base)
         if not target.alive:
-            return Judgement(t_s, "release_no_target", i, "Release refused: no live target",
+            return Judgement(t_s, Kind.RELEASE_NO_TARGET, i, "Release refused: no live target",
                              SEV_WARNING, base)
         self.missiles[i] -= 1
         d = self._slant(state, i, target)
@@ -92,20 +96,21 @@ class Referee:
         info = {**base, "range_m": round(d, 1), "off_boresight_deg": round(math.degrees(off), 1),
                 "missiles_left": int(self.missiles[i])}
         if d > ours.missile_range_m:
-            return Judgement(t_s, "release_out_of_range", i,
+            return Judgement(t_s, Kind.RELEASE_OUT_OF_RANGE, i,
                              f"Missile missed: out of range {d / 1000:.1f} km", SEV_WARNING, info)
         if off > ours.missile_off_boresight_rad:
-            return Judgement(t_s, "release_off_boresight", i,
+            return Judgement(t_s, Kind.RELEASE_OFF_BORESIGHT, i,
                              f"Missile missed: off boresight {math.degrees(off):.0f} deg",
                              SEV_WARNING, info)
         draw = float(self.rng.random())
         info["draw"] = round(draw, 4)
         if draw < ours.kill_probability:
             target.alive = False
-            return Judgement(t_s, "target_destroyed", i,
+            return Judgement(t_s, Kind.TARGET_DESTROYED, i,
                              f"Target {target.name} destroyed at {d / 1000:.1f} km", SEV_ALERT,
                              info)
-        return Judgement(t_s, "release_missed", i, "Missile missed the target", SEV_WARNING, info)
+        return Judgement(t_s, Kind.RELEASE_MISSED, i, "Missile missed the target", SEV_WARNING,
+                         info)
 
     def step(self, t_s: float, dt_s: float, state: FleetState, target: Target) -> list[Judgement]:
         """Advance the enemy's track timers by ``dt_s`` and judge its fire."""
@@ -127,11 +132,11 @@ class Referee:
         self.track_s = np.where(tracked, self.track_s + dt_s, 0.0)
         now_locked = tracked & (self.track_s >= enemy.lock_time_s - 1e-9)
         for i in np.flatnonzero(now_locked & ~self.locked):
-            out.append(Judgement(t_s, "enemy_lock", int(i), "Enemy radar lock", SEV_CRITICAL,
+            out.append(Judgement(t_s, Kind.ENEMY_LOCK, int(i), "Enemy radar lock", SEV_CRITICAL,
                                  {"uav": self.mission.uavs[i].name,
                                   "range_m": round(float(d[i]), 1)}))
         for i in np.flatnonzero(self.locked & ~now_locked & state.alive):
-            out.append(Judgement(t_s, "enemy_lock_lost", int(i), "Enemy radar lock lost",
+            out.append(Judgement(t_s, Kind.ENEMY_LOCK_LOST, int(i), "Enemy radar lock lost",
                                  SEV_NOTICE, {"uav": self.mission.uavs[i].name}))
         self.locked = now_locked
         if self.enemy_missiles <= 0 or t_s < self.next_enemy_shot_s:
@@ -152,8 +157,9 @@ class Referee:
             state.alive[k] = False
             self.locked[k] = False
             self.track_s[k] = 0.0
-            out.append(Judgement(t_s, "uav_destroyed", k, "Hit by enemy missile: destroyed",
+            out.append(Judgement(t_s, Kind.UAV_DESTROYED, k, "Hit by enemy missile: destroyed",
                                  SEV_ALERT, info))
         else:
-            out.append(Judgement(t_s, "enemy_missed", k, "Enemy missile missed", SEV_WARNING, info))
+            out.append(Judgement(t_s, Kind.ENEMY_MISSED, k, "Enemy missile missed", SEV_WARNING,
+                                 info))
         return out

@@ -17,14 +17,17 @@ VFR_HUD for speeds above 327 m/s).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
+from gcs_occupy.mission import Mission
 from gcs_occupy.model import theta_to_yaw
 
-if TYPE_CHECKING:
-    from .world import World
+from .geodesy import PlanningGeodetic
+from .physics import FleetState
+from .target import Target
 
 Outbound = tuple[int, str, dict[str, Any]]
 
@@ -133,10 +136,42 @@ def _clip_int(values: np.ndarray, lo: int, hi: int) -> list[int]:
     return [int(v) for v in clipped]
 
 
+class VehicleFields(Protocol):
+    """What a builder reads from one vehicle's autopilot (beside the field methods named in
+    :data:`PER_VEHICLE_FIELDS`, looked up by name)."""
+
+    @property
+    def armed(self) -> bool: ...
+    def landed_state(self) -> int: ...
+
+
+class TelemetrySource(Protocol):
+    """What the builders read from the world (:class:`sim_link.world.World` is one)."""
+
+    mission: Mission
+    wall_epoch_s: float
+    home_alt_m: np.ndarray
+    geodetic: PlanningGeodetic
+
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def boot_ms(self) -> int: ...
+    @property
+    def state(self) -> FleetState: ...
+    @property
+    def target(self) -> Target: ...
+    @property
+    def gps_bad(self) -> np.ndarray: ...
+    @property
+    def autopilots(self) -> Sequence[VehicleFields]: ...
+    def adsb_fields(self) -> dict[str, Any]: ...
+
+
 class Builders:
     """Builds messages for a set of vehicle indices from the world's state."""
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: TelemetrySource) -> None:
         self.world = world
         self._geo_t = -1.0
         self._geo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None

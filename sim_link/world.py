@@ -1,14 +1,18 @@
-"""The simulated world, synchronous and socket-free: fleet + autopilots + target + referee.
+"""The MAVLink shell around the scene, synchronous and socket-free: autopilots + telemetry.
 
-:class:`World` is what the asyncio runner (:mod:`sim_link.fleet`) drives and what tests can
-drive directly, deterministically: ``world.step(dt)`` advances mission time, physics, the
-target, the referee, the autopilots' timers and the telemetry schedule; ``world.receive(i,
-msg)`` hands a decoded pymavlink message to vehicle ``i``'s autopilot. Everything the
-vehicles say accumulates in ``world.outbox`` as ``(index, name, fields)`` until the
-transport (or a test) takes it with :meth:`World.drain`.
+:class:`World` wraps a :class:`~sim_link.scene.Scene` (fleet physics, target, referee,
+vehicle faults: ``world.scene``) in what the vehicles say and hear. It is what the asyncio
+runner (:mod:`sim_link.fleet`) drives and what tests can drive directly, deterministically:
+``world.step(dt)`` advances the scene, then the autopilots' timers and the telemetry
+schedule; ``world.receive(i, msg)`` hands a decoded pymavlink message to vehicle ``i``'s
+autopilot. Everything the vehicles say accumulates in ``world.outbox`` as ``(index, name,
+fields)`` until the transport (or a test) takes it with :meth:`World.drain`.
 
-Referee judgements and other notable events go to ``world.events`` (dicts, also passed to
-every callable in ``world.event_sinks``) and as STATUSTEXT from the vehicle concerned.
+Referee judgements and other notable events go to ``world.events`` (dicts ``{"t_s", "event",
+"sysid", ...}``, ``event`` a :class:`gcs_occupy.protocol.Judgement` value for judgements,
+also passed to every callable in ``world.event_sinks``) and as STATUSTEXT from the vehicle
+concerned. The scene's state (``state``, ``target``, ``referee``, ``t_s``, ``faults``,
+``gps_bad``) is readable here as before.
 """
 
 from __future__ import annotations
@@ -25,15 +29,15 @@ from gcs_occupy.mission import Fault, Mission
 from gcs_occupy.model import planning_to_geodetic, theta_to_yaw
 
 from .autopilot import Autopilot, make_autopilot
-from .faults import ALL, FaultPlan
+from .faults import FaultPlan
 from .geodesy import PlanningGeodetic
 from .physics import FleetState
 from .referee import Judgement, Referee
+from .scene import FaultNotice, Notice, Scene
 from .target import Target
 from .telemetry import Builders, Outbound, Streams
 
 log = logging.getLogger(__name__)
-_NO_XY = np.zeros((0, 2))
 
 
 class World:
@@ -50,28 +54,21 @@ class World:
         wall_epoch_s: float | None = None,
     ) -> None:
         self.mission = mission
-        self.seed = mission.sim.seed if seed is None else seed
-        seeds = np.random.SeedSequence(self.seed).spawn(2)
+        self.scene = Scene(mission, seed=seed, faults=faults)
+        self.scene.on_notice = self._report
+        self.seed = self.scene.seed
         self.speedup = speedup
         self.wall_epoch_s = time.time() if wall_epoch_s is None else wall_epoch_s
-        self.dt_s = 1.0 / mission.sim.physics_rate_hz
-        self.t_s = 0.0
-        self.state = FleetState.from_mission(mission)
+        self.dt_s = self.scene.dt_s
         o = mission.origin
         self.geodetic = PlanningGeodetic(o.lat_deg, o.lon_deg, o.alt_m)
-        n = self.state.n
+        n = self.scene.n
         self.n = n
-        self.sysids = [u.sysid for u in mission.uavs]
-        self.index_by_sysid = {sid: k for k, sid in enumerate(self.sysids)}
+        self.sysids = self.scene.sysids
+        self.index_by_sysid = self.scene.index_by_sysid
         self.home_x_m = self.state.x_m.copy()
         self.home_y_m = self.state.y_m.copy()
         self.home_alt_m = np.zeros(n)
-        self.target = Target.from_enemy(mission.enemy)
-        self.referee = Referee(mission, np.random.default_rng(seeds[0]))
-        self.faults = FaultPlan([*mission.faults, *faults],
-                                seed=int(seeds[1].generate_state(1)[0]))
-        self.failures = sorted(self.faults.failures(), key=lambda f: f[1])
-        self.gps_bad = np.zeros(n, dtype=bool)
         self.streams = Streams(n, mission.sim.telemetry_rate_hz)
         self.builders = Builders(self)
         self.outbox: list[Outbound] = []
@@ -85,6 +82,32 @@ class World:
         self.autopilots: list[Autopilot] = [
             make_autopilot(self, k, u, flavour) for k, u in enumerate(mission.uavs)
         ]
+
+    # -- the scene's state ----------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        return self.scene.t_s
+
+    @property
+    def state(self) -> FleetState:
+        return self.scene.state
+
+    @property
+    def target(self) -> Target:
+        return self.scene.target
+
+    @property
+    def referee(self) -> Referee:
+        return self.scene.referee
+
+    @property
+    def faults(self) -> FaultPlan:
+        return self.scene.faults
+
+    @property
+    def gps_bad(self) -> np.ndarray:
+        return self.scene.gps_bad
 
     # -- time ---------------------------------------------------------------------------
 
@@ -128,9 +151,20 @@ class World:
             except Exception:
                 log.exception("event sink failed")
 
-    def _judge(self, j: Judgement) -> None:
-        self.statustext(j.index, j.text, j.severity, force=True)
-        self._record(j.record(self.sysids[j.index]))
+    def _report(self, notice: Notice) -> None:
+        """What the scene decided, as the vehicles say it: STATUSTEXT and an event record."""
+        if isinstance(notice, Judgement):
+            self.statustext(notice.index, notice.text, notice.severity, force=True)
+            self._record(notice.record(self.sysids[notice.index]))
+            return
+        self._fault(notice)
+
+    def _fault(self, f: FaultNotice) -> None:
+        if f.kind == "gps_fault":
+            self.statustext(f.index, "GPS fault: no fix", 3)
+        elif f.kind == "gps_recovered":
+            self.statustext(f.index, "GPS recovered: 3D fix", 6)
+        self.event(f.index, f.kind, f.fields)
 
     def count(self, what: str, n: int = 1) -> None:
         self.counters[what] += n
@@ -164,7 +198,7 @@ class World:
                 log.exception("sysid %d: handler for %s failed", self.sysids[i], name)
 
     def release(self, i: int) -> None:
-        self._judge(self.referee.release(self.t_s, i, self.state, self.target))
+        self.scene.release(i)  # reported through _report
 
     # -- geometry helpers ---------------------------------------------------------------
 
@@ -196,43 +230,15 @@ class World:
 
     # -- the step -----------------------------------------------------------------------
 
-    def _apply_faults(self) -> None:
-        t = self.t_s
-        while self.failures and self.failures[0][1] <= t:
-            sysid, _ = self.failures.pop(0)
-            for k, sid in enumerate(self.sysids):
-                if (sysid in (ALL, sid)) and self.state.alive[k]:
-                    self.state.alive[k] = False
-                    self.faults.count(sid, "vehicle_failure")
-                    self.event(k, "vehicle_failure", {"uav": self.mission.uavs[k].name})
-        if "gps_fault" not in self.faults._by_kind:
-            return
-        for k, sid in enumerate(self.sysids):
-            bad = self.faults.gps_fault(sid, t)
-            if bad != self.gps_bad[k]:
-                self.gps_bad[k] = bad
-                self.statustext(k, "GPS fault: no fix" if bad else "GPS recovered: 3D fix",
-                                3 if bad else 6)
-                self.event(k, "gps_fault" if bad else "gps_recovered", {})
-
     def step(self, dt_s: float | None = None) -> None:
         """Advance the world by ``dt_s`` (default: one physics period)."""
-        dt = self.dt_s if dt_s is None else dt_s
-        self.t_s += dt
-        self._apply_faults()
-        alive = self.state.alive
-        uav_xy = (np.stack([self.state.x_m[alive], self.state.y_m[alive]], axis=-1)
-                  if self.target.motion == "pursue" else _NO_XY)
-        row = self.target.unicycle_row(uav_xy)
-        self.target.apply(self.state.step(dt, row), dt)
-        alive = self.state.alive
-        for j in self.referee.step(self.t_s, dt, self.state, self.target):
-            self._judge(j)
+        self.scene.step(dt_s)  # judgements and faults reported through _report
         t = self.t_s
+        alive = self.state.alive
         for ap, up in zip(self.autopilots, alive.tolist(), strict=True):
             if up:
                 ap.tick(t)
-        for name, idx in self.streams.due(self.t_s, self.state.alive):
+        for name, idx in self.streams.due(t, self.state.alive):
             self.builders.build(name, idx, self.outbox)
 
     def run_for(self, seconds: float) -> None:
