@@ -11,9 +11,10 @@ Three figures, each a pure function of the loaded run (:class:`RunData`) to a ma
 * :func:`threat_figure` - the target's situation index over each UAV (``threat``), the fleet
   total, and our situation index ``S`` per UAV.
 
-:func:`load_run` reads what a run folder holds and tolerates a partial run (no report, no
-events, a truncated last line of cycles.jsonl); anything unusable raises :class:`PlotError`
-with a one-line message.
+:func:`load_run` reads what a run folder holds, the mission from the folder's own
+``mission.toml``, and tolerates a partial run (no report, no events, a truncated last line of
+cycles.jsonl) and an older folder without ``mission.toml`` (the mission is then looked up by
+name, with a note); anything unusable raises :class:`PlotError` with a one-line message.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from matplotlib.patches import Circle, Wedge
 
 from .mission import Mission, MissionError, load_mission
 from .model._types import FloatArray
+from .record import MISSION_FILE
 
 MAP_PNG, P_PNG, THREAT_PNG = "map.png", "p_over_time.png", "threat_over_time.png"
 _KILL_TEXT = re.compile(r"^Target .* destroyed", re.IGNORECASE)
@@ -109,6 +111,7 @@ class RunData:
     losses: list[tuple[int, float, str]]  # sysid, t_s, cause
     skipped_lines: int = 0
     notes: list[str] = field(default_factory=list)
+    mission_note: str | None = None  # where the mission came from, when that is news
 
     @property
     def phase_changes(self) -> list[tuple[float, str]]:
@@ -163,26 +166,42 @@ def _point(value: Any) -> tuple[float, float]:
     return math.nan, math.nan
 
 
-def _find_mission(name: str, folder: Path,
-                  mission_file: Path | None) -> tuple[Mission | None, Geometry]:
-    """The run's mission: ``--mission`` if given (a bad file is then an error), else
-    ``missions/<name>.toml`` beside the working directory, the run folder or the package;
-    without one the plots use stated defaults."""
+def _load(path: Path) -> tuple[Mission | None, Geometry]:
+    """A mission file's plots geometry; defaults (saying why) when it cannot be read."""
+    try:
+        mission = load_mission(path)
+    except MissionError:
+        return None, Geometry.defaults(f"{path} is not a valid mission")
+    return mission, Geometry.from_mission(mission)
+
+
+def _find_mission(name: str, folder: Path, mission_file: Path | None
+                  ) -> tuple[Mission | None, Geometry, str | None]:
+    """The run's mission, its geometry and a note for the reader (None: nothing to say).
+
+    ``--mission`` if given (a bad file is then an error), else the run folder's own copy
+    (``mission.toml``, written by every run since runs keep what they flew). An older folder
+    without one: ``missions/<name>.toml`` beside the working directory, the run folder or the
+    package, else stated defaults, and a note that says so.
+    """
     if mission_file is not None:
         try:
-            mission = load_mission(mission_file)
+            given = load_mission(mission_file)
         except MissionError as exc:
             raise PlotError(str(exc)) from None
-        return mission, Geometry.from_mission(mission)
+        return given, Geometry.from_mission(given), None
+    own = folder / MISSION_FILE
+    if own.is_file():
+        mission, geometry = _load(own)
+        return mission, geometry, None if mission is not None else geometry.source
+    older = f"no {MISSION_FILE} in the run folder (recorded before runs kept their mission)"
     for base in (Path.cwd(), folder.resolve().parent, Path(__file__).resolve().parents[1]):
         path = base / "missions" / f"{name}.toml"
         if path.is_file():
-            try:
-                mission = load_mission(path)
-            except MissionError:
-                return None, Geometry.defaults(f"{path} is not a valid mission")
-            return mission, Geometry.from_mission(mission)
-    return None, Geometry.defaults(f"no missions/{name}.toml found")
+            mission, geometry = _load(path)
+            return mission, geometry, f"{older}: geometry from {path}"
+    return None, Geometry.defaults(f"no missions/{name}.toml found"), (
+        f"{older}: the paper's default geometry (no missions/{name}.toml found)")
 
 
 def load_run(folder: Path, mission_file: Path | None = None) -> RunData:
@@ -219,7 +238,9 @@ def load_run(folder: Path, mission_file: Path | None = None) -> RunData:
 
     match = _RUN_DIR_NAME.match(folder.resolve().name)
     name = str(report.get("mission") or (match.group("mission") if match else "unknown"))
-    mission, geometry = _find_mission(name, folder, mission_file)
+    mission, geometry, mission_note = _find_mission(name, folder, mission_file)
+    if mission_note is not None and not (folder / MISSION_FILE).is_file():
+        notes.append(f"no {MISSION_FILE}")
 
     n = len(cycles)
     t = np.array([float(r["t_s"]) for r in cycles])
@@ -267,7 +288,7 @@ def load_run(folder: Path, mission_file: Path | None = None) -> RunData:
         leader=[r["leader"] if isinstance(r.get("leader"), int) else None for r in cycles],
         sysids=sysids, names=names, xy_m=xy, target=target, series=series, pseudo_xy_m=pseudo,
         placeholder_xy_m=placeholder, best_xy_m=best, releases=releases, kill_t_s=kill_t,
-        losses=losses, skipped_lines=skipped, notes=notes)
+        losses=losses, skipped_lines=skipped, notes=notes, mission_note=mission_note)
 
 
 def _outcome_events(events: list[dict[str, Any]], report: dict[str, Any],

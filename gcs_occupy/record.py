@@ -1,4 +1,5 @@
-"""A run folder: the .tlog, cycles.jsonl, events.jsonl, report.json and a summary.
+"""A run folder: the .tlog, cycles.jsonl, events.jsonl, report.json and a summary, and what
+was flown (mission.toml, run.json), so the folder explains itself without the checkout.
 
 The ``.tlog`` is the format MAVProxy, pymavlink's ``mavlogdump.py`` and QGroundControl read:
 each packet preceded by its receive time, microseconds since the Unix epoch, as a
@@ -10,11 +11,24 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import platform
+import shutil
 import struct
+import sys
 import time
+from collections.abc import Sequence
 from datetime import UTC, datetime
+from importlib import metadata
 from pathlib import Path
 from typing import IO, Any
+
+MISSION_FILE = "mission.toml"
+"""The run folder's byte copy of the mission file flown."""
+RUN_INFO_FILE = "run.json"
+"""How the run was started: command line, seed, lockstep, speed-up, versions, start time."""
+VERSIONED = ("gcs-occupy", "pymavlink", "mavsdk", "numpy", "aiomqtt")
+"""Distributions whose versions run.json records (and Python's)."""
 
 
 def default_run_dir(mission_name: str, base: Path | None = None) -> Path:
@@ -46,6 +60,18 @@ def _dumps(record: dict[str, Any]) -> str:
         return _LENIENT.encode(_clean(record))
 
 
+def package_versions() -> dict[str, str | None]:
+    """The installed version of each of :data:`VERSIONED` (None: not installed), and Python's."""
+    versions: dict[str, str | None] = {}
+    for name in VERSIONED:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    versions["python"] = platform.python_version()
+    return versions
+
+
 class RunRecorder:
     def __init__(self, folder: Path) -> None:
         self.folder = folder
@@ -55,6 +81,26 @@ class RunRecorder:
         self._events: IO[str] = open(folder / "events.jsonl", "w")  # noqa: SIM115
         self._tlog_packets = 0
         self.closed = False
+
+    def keep_inputs(self, mission_file: Path, *, seed: int | None, lockstep: bool | None,
+                    speedup: float, command: Sequence[str] | None = None) -> None:
+        """Write ``mission.toml`` (the flown file, byte for byte) and ``run.json``.
+
+        ``seed``: the bundled fleet's (None when flying something else); ``speedup``: inf is
+        recorded as ``"max"``; ``command``: the command line (default this process's).
+        """
+        shutil.copyfile(mission_file, self.folder / MISSION_FILE)
+        info = {
+            "command": list(sys.argv if command is None else command),
+            "cwd": os.getcwd(),  # relative paths in the command are relative to this
+            "mission_file": str(mission_file),
+            "seed": seed,
+            "lockstep": lockstep,
+            "speedup": "max" if math.isinf(speedup) else speedup,
+            "versions": package_versions(),
+            "started_utc": datetime.now(UTC).isoformat(timespec="milliseconds"),
+        }
+        (self.folder / RUN_INFO_FILE).write_text(json.dumps(info, indent=2) + "\n")
 
     def tlog(self, packet: bytes) -> None:
         if self.closed:

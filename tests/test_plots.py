@@ -20,11 +20,11 @@ from typing import Any
 import pytest
 from PIL import Image
 
-from gcs_occupy.mission import Mission, load_mission
+from gcs_occupy.mission import load_mission
 from gcs_occupy.model import max_turn_rate
 from gcs_occupy.planner import Phase, Planner, TrackState, VehicleState
 from gcs_occupy.plots import MAP_PNG, P_PNG, THREAT_PNG, PlotError, load_run
-from gcs_occupy.record import RunRecorder
+from gcs_occupy.record import MISSION_FILE, RunRecorder
 from gcs_occupy.service import ReleaseEntry, cycle_record
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,10 +35,13 @@ _DT_S = 1.0
 _LOST_SYSID, _LOST_AT_S = 3, 110.0  # one wingman drops out, so the loss marker is drawn
 
 
-def _fly(mission: Mission, folder: Path, max_cycles: int = 200) -> dict[str, Any]:
-    """Fly the crude world into ``folder``; returns the report written."""
+def _fly(mission_file: Path, folder: Path, max_cycles: int = 200) -> dict[str, Any]:
+    """Fly the crude world into ``folder``, keeping the mission as ``occupy run`` does;
+    returns the report written."""
+    mission = load_mission(mission_file)
     planner = Planner(mission)
     recorder = RunRecorder(folder)
+    recorder.keep_inputs(mission_file, seed=mission.sim.seed, lockstep=True, speedup=10.0)
     vehicles = {u.sysid: [u.x_m, u.y_m, u.alt_m, u.theta_rad, u.speed_mps] for u in mission.uavs}
     missiles = {u.sysid: mission.ours.missiles for u in mission.uavs}
     e = mission.enemy
@@ -98,7 +101,7 @@ def _fly(mission: Mission, folder: Path, max_cycles: int = 200) -> dict[str, Any
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("runs") / RUN_NAME
-    report = _fly(load_mission(MISSION_PATH), folder)
+    report = _fly(MISSION_PATH, folder)
     # The world must reach what the plots draw, else the test proves little.
     assert report["outcome"] == "target_destroyed", report
     assert [r["hit"] for r in report["releases"]] == [False, True]
@@ -173,7 +176,7 @@ def test_truncated_last_line_is_skipped(run_copy: Path) -> None:
 
 def test_partial_run_without_report_or_events(run_copy: Path) -> None:
     """A run killed early: no report.json, no events.jsonl, half the cycles; the mission
-    comes from the folder's name."""
+    comes from the folder's own copy."""
     (run_copy / "report.json").unlink()
     (run_copy / "events.jsonl").unlink()
     cycles = run_copy / "cycles.jsonl"
@@ -188,13 +191,60 @@ def test_partial_run_without_report_or_events(run_copy: Path) -> None:
         _assert_png(run_copy / name)
 
 
-def test_unknown_mission_falls_back_to_defaults(run_copy: Path) -> None:
+def test_older_folder_of_an_unknown_mission_falls_back_to_defaults(run_copy: Path) -> None:
+    (run_copy / MISSION_FILE).unlink()
     report = json.loads((run_copy / "report.json").read_text())
     report["mission"] = "no_such_mission"
     (run_copy / "report.json").write_text(json.dumps(report))
     run = load_run(run_copy)
     assert run.geometry.source.startswith("defaults")
     assert run.geometry.p_release == pytest.approx(0.55)
+    assert run.mission_note is not None and "no_such_mission" in run.mission_note
+
+
+def _elsewhere_mission(path: Path) -> Path:
+    """The paper's mission renamed and with another release threshold and enemy radar
+    range, in a folder that is not ``missions/``."""
+    text = MISSION_PATH.read_text()
+    for old, new in (('name = "paper_6_3"', 'name = "far_field"'),
+                     ("p_release = 0.55", "p_release = 0.6"),
+                     ("radar_range_km = 8", "radar_range_km = 9")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def test_a_mission_outside_missions_plots_with_the_runs_own_copy(tmp_path: Path) -> None:
+    source = _elsewhere_mission(tmp_path / "scratch" / "far_field.toml")
+    folder = tmp_path / "runs" / "far_field-20260101T000000Z"
+    _fly(source, folder, max_cycles=30)
+    assert (folder / MISSION_FILE).read_bytes() == source.read_bytes()
+    source.unlink()  # the run folder alone must do
+    run = load_run(folder)
+    assert run.geometry.source == "mission far_field"
+    assert run.geometry.p_release == pytest.approx(0.6)
+    assert run.geometry.enemy_radar_range_m == pytest.approx(9000.0)
+    assert run.mission_note is None and run.notes == []
+    result = _plot(folder, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "defaults" not in result.stderr and "occupy: note:" not in result.stderr, result.stderr
+    for name in PNGS:
+        _assert_png(folder / name)
+
+
+def test_older_folder_without_mission_toml_plots_with_one_note(run_copy: Path) -> None:
+    (run_copy / MISSION_FILE).unlink()
+    run = load_run(run_copy)
+    assert run.geometry.source == "mission paper_6_3"  # found by name under missions/
+    result = _plot(run_copy)
+    assert result.returncode == 0, result.stderr
+    notes = [line for line in result.stderr.splitlines() if line.startswith("occupy: note:")]
+    assert len(notes) == 1 and MISSION_FILE in notes[0] and "paper_6_3.toml" in notes[0], (
+        result.stderr)
+    for name in PNGS:
+        _assert_png(run_copy / name)
 
 
 def _bad_inputs(tmp_path: Path) -> dict[str, list[str | Path]]:
