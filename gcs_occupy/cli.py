@@ -47,7 +47,8 @@ def _run(args: argparse.Namespace) -> int:
 
     options = RunOptions(
         mission_path=args.mission, connect=args.connect or [], backend=args.backend,
-        speedup=args.speedup, lockstep=False if args.no_lockstep else None, seed=args.seed,
+        speedup=args.speedup, lockstep=args.lockstep, seed=args.seed,
+        fleet_idle_exit_s=args.fleet_idle_exit,
         headless=args.headless,
         out_dir=Path(args.out) if args.out else None, signing_key=args.signing_key,
         flavour=args.flavour, mqtt=args.mqtt, mqtt_ca=args.mqtt_ca, no_adsb=args.no_adsb,
@@ -91,6 +92,8 @@ def _plot(args: argparse.Namespace) -> int:
 
     try:
         run = load_run(Path(args.run_dir), Path(args.mission) if args.mission else None)
+        if run.mission_note:
+            print(f"occupy: note: {run.mission_note}", file=sys.stderr)
         paths = write_plots(run, Path(args.out) if args.out else Path(args.run_dir))
     except PlotError as exc:
         print(f"occupy: {exc}", file=sys.stderr)
@@ -137,9 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "ground station and the bundled fleet can, lockstep only); free "
                         "running (--connect, --no-lockstep): exactly K, lowered when cycles "
                         "fall behind")
-    p.add_argument("--no-lockstep", action="store_true",
-                   help="let the bundled fleet run free at --speedup instead of advancing "
-                        "only as the ground station grants (the default with pymavlink)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--no-lockstep", dest="lockstep", action="store_false", default=None,
+                      help="let the bundled fleet run free at --speedup instead of advancing "
+                           "only as the ground station grants (the default with pymavlink)")
+    pace.add_argument("--lockstep", dest="lockstep", action="store_true",
+                      help="with --connect: grant mission time to a fleet started with "
+                           "'occupy sim --lockstep'")
+    p.add_argument("--fleet-idle-exit", type=_positive, default=30.0, metavar="S",
+                   help="a lockstepped bundled fleet left without grants (the ground station "
+                        "killed) exits after S wall seconds")
     p.add_argument("--seed", type=int, help="the bundled fleet's random seed (default: the "
                                             "mission's [sim] seed)")
     p.add_argument("--headless", action="store_true",
@@ -160,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="PNGs of a run folder: map, P and threat over time")
     p.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by occupy run")
     p.add_argument("--mission", metavar="FILE",
-                   help="mission file (default: missions/<the run's mission>.toml)")
+                   help="mission file (default: the run folder's mission.toml)")
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default RUN_DIR)")
     p.set_defaults(func=_plot)
 

@@ -14,7 +14,9 @@ ports and stopped at the end.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
+import json
 import logging
 import math
 import operator
@@ -35,7 +37,6 @@ from .link.convert import Track, track_from_report
 from .link.station import CommandError, GroundStation, VehicleSnapshot
 from .link.transport import LinkUrlError, parse_link_url
 from .mission import Mission, load_mission
-from .model import pairwise_distances
 from .planner import Decision, Phase, Planner, Setpoint, TrackState, VehicleState
 from .ports import free_udp_ports
 from .protocol import (
@@ -47,12 +48,13 @@ from .protocol import (
 )
 from .record import RunRecorder, default_run_dir
 from .runview import WEIGHT_KEYS, Snapshot
+from .scorecard import ExitState, RunScore, decide_outcome, off_boresight_rad
+from .scorecard import escaped as target_escaped
 from .tracks import TrackTable
 
 log = logging.getLogger(__name__)
 
 OUTCOMES = ("target_destroyed", "timeout", "aborted", "fleet_lost", "interrupted")
-_EGRESS_S = 5.0  # mission seconds flown away from the target before a kill ends the run
 _DISCOVERY_TIMEOUT_S = 30.0
 
 
@@ -68,6 +70,7 @@ class RunOptions:
     speedup: float = 1.0  # a cap in lockstep (inf: as fast as both sides can)
     lockstep: bool | None = None  # None: lockstep exactly when flying the bundled fleet
     seed: int | None = None  # the bundled fleet's seed (default: the mission's)
+    fleet_idle_exit_s: float = 30.0  # a lockstepped bundled fleet without grants exits then
     headless: bool = False
     out_dir: Path | None = None
     signing_key: str | None = None
@@ -126,11 +129,11 @@ class Engagement:
         self.destroyed_tracks: set[int] = set()
         self.kill_t: float | None = None
         self.outcome: str | None = None
-        self.time_to_occupy_s: float | None = None
-        self.min_separation_m = math.inf
-        self.exposure_total_s = 0.0
-        self._exposed_since: dict[int, float] = {}
-        self.max_continuous_exposure_s = 0.0
+        self.score = RunScore.for_mission(mission)  # the ground station's view
+        self._uav_index = {u.sysid: k for k, u in enumerate(mission.uavs)}
+        self._view_xyz = np.full((len(mission.uavs), 3), np.nan)
+        self._view_alive = np.zeros(len(mission.uavs), dtype=bool)
+        self._target: TrackState | None = None
         self._engaging: dict[int, asyncio.Task[None]] = {}
         self._engaged: set[int] = set()
         self._engaged_t: dict[int, float] = {}
@@ -168,6 +171,7 @@ class Engagement:
         if value:
             record["range_m"] = value
         self.event(record)
+        self.score.judged(kind.value, sysid, t_s, float(value) if value else None)
         hit = RELEASE_RESULTS.get(kind)
         if hit is not None:
             self._judge_release(sysid, hit)
@@ -197,6 +201,7 @@ class Engagement:
         self._lost.add(sysid)
         since = self._silent_since.pop(sysid, self.clock.now())
         self.losses.append({"sysid": sysid, "t_s": round(since, 2), "cause": cause.value})
+        self.score.loss(sysid, since, cause)
 
     def on_track(self, track: Track, reporter: int) -> None:
         if self.options.no_adsb and track.source == "adsb":
@@ -357,12 +362,12 @@ class Engagement:
         for text in decision.events:
             self.event({"event": "planner", "t_s": round(t, 3), "text": text})
         self._apply(decision, snaps)
-        self._bookkeep(decision, states, t)
+        target = next((tr for tr in tracks if tr.track_id == decision.track_id), None)
+        self._bookkeep(decision, states, t, target)
         self.snapshot.t_s, self.snapshot.wall_s = t, self.clock.wall_elapsed()
         self.snapshot.decision, self.snapshot.vehicles = decision, snaps
         self.snapshot.release_count, self.snapshot.loss_count = len(self.releases), len(
             self.losses)
-        target = next((tr for tr in tracks if tr.track_id == decision.track_id), None)
         self.recorder.cycle(cycle_record(decision, states, target))
         for listener in self.listeners:
             try:
@@ -405,59 +410,70 @@ class Engagement:
             self.releases.append(entry)
             self._spawn(self._release(vehicle, entry), f"release {rel.sysid}")
 
-    def _bookkeep(self, decision: Decision, states: list[VehicleState], t: float) -> None:
+    def _bookkeep(self, decision: Decision, states: list[VehicleState], t: float,
+                  target: TrackState | None) -> None:
+        """The ground station's view of the run's figures (gcs_occupy.scorecard)."""
         dt = 0.0 if self._last_cycle_t is None else t - self._last_cycle_t
         self._last_cycle_t = t
-        if self.time_to_occupy_s is None and decision.phase is Phase.ATTACK:
-            self.time_to_occupy_s = t
-        live = [s for s in states if s.link_ok]
-        if len(live) >= 2:
-            xy = np.array([(s.x_m, s.y_m) for s in live])
-            gaps = pairwise_distances(xy)[np.triu_indices(len(live), 1)]
-            self.min_separation_m = min(self.min_separation_m, float(gaps.min()))
-        radar = self.mission.enemy.side.radar_range_m
-        exposed_now = {u.sysid for u in decision.uavs if u.m != 0 and u.distance_m <= radar}
-        if exposed_now:
-            self.exposure_total_s += dt
-        for sysid in exposed_now:
-            self._exposed_since.setdefault(sysid, t - dt)
-        for sysid, since in list(self._exposed_since.items()):
-            self.max_continuous_exposure_s = max(self.max_continuous_exposure_s, t - since)
-            if sysid not in exposed_now:
-                del self._exposed_since[sysid]
+        index = self._uav_index
+        xyz, alive = self._view_xyz, self._view_alive
+        xyz[:] = np.nan
+        alive[:] = False
+        for v in states:
+            k = index[v.sysid]
+            xyz[k] = (v.x_m, v.y_m, v.alt_m)
+            alive[k] = v.link_ok
+        tgt = None if target is None or target.destroyed else (
+            target.x_m, target.y_m, target.theta_rad, target.alt_m)
+        self.score.update(dt, xyz, alive, tgt)
+        if self.score.time_to_occupy_s is None and target is not None and decision.uavs:
+            by_id = {v.sysid: v for v in states}
+            uavs = [u for u in decision.uavs if u.sysid in by_id]
+            if uavs:
+                xy = np.array([(by_id[u.sysid].x_m, by_id[u.sysid].y_m) for u in uavs])
+                theta = np.array([by_id[u.sysid].theta_rad for u in uavs])
+                off = off_boresight_rad(xy, theta, np.array([target.x_m, target.y_m]))
+                self.score.cycle(t, np.array([u.distance_m for u in uavs]),
+                                 np.array([u.m for u in uavs]), off,
+                                 np.array([u.P for u in uavs]))
+        self._target = target
 
     def decide_outcome(self, decision: Decision) -> str | None:
         t = decision.t_s
         for sysid, since in list(self._silent_since.items()):
             if t - since >= self.loss_after_s:
                 self._record_loss(sysid, LossCause.LINK_LOST)  # also forgets the silence
-        if decision.phase is Phase.ABORT:
-            return "aborted"
-        if self.kill_t is not None and t - self.kill_t >= _EGRESS_S:
-            return "target_destroyed"
-        if decision.phase not in (Phase.CONNECT,) and self.losses and len(self._lost) >= len(
-                self.missiles):
-            return "fleet_lost"
-        limit = self.options.max_duration_s or self.mission.duration_s
-        if t >= limit:
-            return "target_destroyed" if self.kill_t is not None else "timeout"
-        return None
+        live = [s for s in self.missiles if s not in self._lost]
+        # Missiles in flight (released, not yet judged) still count: the judgement follows.
+        in_flight = sum(1 for r in self.releases if r.hit is None)
+        tg = self._target
+        live_xy = self._view_xyz[[self._uav_index[s] for s in live]][:, :2]
+        live_xy = live_xy[~np.isnan(live_xy).any(axis=1)]
+        escaped = tg is not None and not tg.destroyed and target_escaped(
+            live_xy, (tg.x_m, tg.y_m, tg.theta_rad, tg.v_mps),
+            self.mission.airframe.v_max_mps, self.mission.sim.surveillance_range_m)
+        state = ExitState(
+            t_s=t, duration_s=self.options.max_duration_s or self.mission.duration_s,
+            aborted=decision.phase is Phase.ABORT, kill_t_s=self.kill_t,
+            uavs=len(self.missiles) if self.losses else 0, lost=len(self._lost),
+            missiles_left=sum(self.missiles[s] for s in live) + in_flight, escaped=escaped)
+        outcome = decide_outcome(state)
+        return None if outcome is None else outcome.value
 
     def report(self, outcome: str) -> dict[str, Any]:
         wall = max(self.clock.wall_elapsed(), 1e-9)
+        view = self.score.as_dict()
         return {
             "mission": self.mission.name,
             "outcome": outcome,
-            "time_to_occupy_s": None if self.time_to_occupy_s is None
-            else round(self.time_to_occupy_s, 2),
+            "time_to_occupy_s": view["time_to_occupy_s"],
             "kill_t_s": None if self.kill_t is None else round(self.kill_t, 2),
             "releases": [r.as_dict() for r in self.releases],
             "losses": self.losses,
             "link_drops": self.link_drops,
-            "min_separation_m": None if not math.isfinite(self.min_separation_m)
-            else round(self.min_separation_m, 1),
-            "sector_exposure_s": round(self.exposure_total_s, 2),
-            "max_continuous_sector_exposure_s": round(self.max_continuous_exposure_s, 2),
+            **{k: view[k] for k in TRUTH_FIGURES},
+            "figures_from": {k: "ground_station" for k in TRUTH_FIGURES},
+            "ground_station": view,
             "mission_time_s": round(self.clock.now(), 2),
             "wall_time_s": round(wall, 2),
             "time_factor": round(self.clock.now() / wall, 2),
@@ -468,6 +484,27 @@ class Engagement:
             "late_fraction": round(self.late_cycles / max(self.cycles, 1), 4),
             "backend": self.options.backend,
         }
+
+
+TRUTH_FIGURES = ("min_separation_m", "sector_exposure_s", "max_continuous_sector_exposure_s",
+                 "sector_exposure_by_uav_s", "max_continuous_sector_exposure_by_uav_s")
+"""Figures both views measure: the referee's (true geometry) is reported when there is one."""
+
+
+def merge_truth(report: dict[str, Any], truth_path: Path) -> None:
+    """Put the referee's scorecard (the bundled fleet's ``truth.json``) in the report: its
+    figures replace the ground station's where both exist, and both are kept."""
+    try:
+        truth = json.loads(truth_path.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(truth, dict):
+        return
+    report["referee"] = truth
+    for key in TRUTH_FIGURES:
+        if key in truth:
+            report[key] = truth[key]
+            report["figures_from"][key] = "referee"
 
 
 _UAV_FIELDS = ("Ta", "Tr", "Tv", "Tsd", "S", "threat", "W", "P", "F", "best_P", "placeholder_P")
@@ -530,6 +567,40 @@ def cycle_record(decision: Decision, states: list[VehicleState],
     }
 
 
+# -- free running ------------------------------------------------------------------------
+class LateThrottle:
+    """Free running against the bundled fleet: when more than ``limit`` of the last
+    ``window`` cycles were late, the run slows down (fleet and clock) instead of flying a
+    broken mission."""
+
+    def __init__(self, window: int = 20, limit: float = 0.2) -> None:
+        self.window = window
+        self.limit = limit
+        self._late: collections.deque[bool] = collections.deque(maxlen=window)
+
+    def note(self, late: bool) -> bool:
+        """Record one cycle; True when the speed-up should be lowered now."""
+        self._late.append(late)
+        if len(self._late) == self.window and sum(self._late) > self.limit * self.window:
+            self._late.clear()
+            return True
+        return False
+
+
+def lower_speedup(run: Engagement, clock: MissionClock) -> None:
+    """Halve the speed-up (not below 1x): SIM_SPEEDUP on the bundled fleet (one world: one
+    vehicle's parameter paces them all), then our clock."""
+    new = max(1.0, clock.speedup / 2.0)
+    sysid = next(iter(sorted(run.backend.vehicles)), None)
+    set_param = getattr(run.backend, "set_param", None)
+    if sysid is None or set_param is None or not set_param(sysid, "SIM_SPEEDUP", new):
+        return
+    run.event({"event": "speedup_lowered", "from": clock.speedup, "to": new,
+               "late_fraction": round(run.late_cycles / max(run.cycles, 1), 4)})
+    clock.set_speedup(new)
+    run.snapshot.speedup = new
+
+
 # -- lockstep ----------------------------------------------------------------------------
 LOCKSTEP_STALL_S = 30.0
 """Wall seconds without a step mark before a lockstepped run gives up on the fleet."""
@@ -563,8 +634,8 @@ class Lockstep:
                 if not self.alive():
                     raise RunError("the bundled fleet exited") from None
                 if time.monotonic() - last_progress > stall_s:
-                    raise RunError(f"the bundled fleet sent no lockstep mark for "
-                                   f"{stall_s:g} s") from None
+                    raise RunError(f"no lockstep step mark from the fleet for {stall_s:g} s "
+                                   f"(is it running with --lockstep?)") from None
                 if regrant:
                     station.grant(until_s)  # a lost grant must not stall the pair
             now_seen = station.marked_until()
@@ -600,11 +671,15 @@ class BundledFleet:
     """``python -m sim_link`` as a subprocess, ready when it says so, stopped at the end."""
 
     def __init__(self, mission_path: str, ports: list[int], options: RunOptions,
-                 event_log: Path) -> None:
+                 folder: Path) -> None:
+        self.truth_path = folder / "truth.json"
         self.args = [sys.executable, "-m", "sim_link", mission_path,
-                     "--ports", ",".join(map(str, ports)), "--event-log", str(event_log)]
+                     "--ports", ",".join(map(str, ports)),
+                     "--event-log", str(folder / "fleet_events.jsonl"),
+                     "--truth", str(self.truth_path)]
         speed = "max" if math.isinf(options.speedup) else repr(options.speedup)
-        self.args += ["--lockstep"] if options.lockstep else ["--speedup", speed]
+        self.args += (["--lockstep", "--idle-exit", repr(options.fleet_idle_exit_s)]
+                      if options.lockstep else ["--speedup", speed])
         if options.seed is not None:
             self.args += ["--seed", str(options.seed)]
         if options.flavour:
@@ -652,14 +727,22 @@ class BundledFleet:
 
 def _summary(report: dict[str, Any]) -> str:
     hits = sum(1 for r in report["releases"] if r["hit"])
+    if not report["lockstep"]:
+        pace = f"free running, late cycles {report['late_fraction']:.1%}"
+    elif report["speedup"] == "max":
+        pace = "lockstep, as fast as it goes"
+    else:
+        pace = f"lockstep, at most x{report['speedup']}"
+    view = report["figures_from"]["min_separation_m"].replace("_", " ")
     lines = [
         f"mission {report['mission']}: {report['outcome']}",
         f"time to occupy: {report['time_to_occupy_s']} s; kill at {report['kill_t_s']} s",
         f"releases: {len(report['releases'])} ({hits} hit); losses: {len(report['losses'])}",
         f"minimum separation: {report['min_separation_m']} m; sector exposure "
-        f"{report['sector_exposure_s']} s (longest {report['max_continuous_sector_exposure_s']} s)",
+        f"{report['sector_exposure_s']} s (longest {report['max_continuous_sector_exposure_s']} s)"
+        f", the {view}'s view",
         f"mission time {report['mission_time_s']} s in {report['wall_time_s']} s wall "
-        f"(x{report['time_factor']})",
+        f"(x{report['time_factor']}; {pace})",
     ]
     return "\n".join(lines)
 
@@ -686,13 +769,14 @@ async def run_mission(options: RunOptions,
     if options.lockstep is None:
         # MAVSDK keeps its own wall-clock timers and threads: it flies free running.
         options.lockstep = bundled and options.backend == "pymavlink"
-    if options.lockstep and not bundled:
-        raise RunError("lockstep needs the bundled fleet (drop --connect, or add --no-lockstep)")
     if not options.lockstep and math.isinf(options.speedup):
         raise RunError("--speedup max needs lockstep with the bundled fleet; "
                        "a free-running run needs a finite speed-up")
     folder = options.out_dir or default_run_dir(mission.name)
     recorder = RunRecorder(folder)
+    seed = (mission.sim.seed if options.seed is None else options.seed) if bundled else None
+    recorder.keep_inputs(Path(options.mission_path), seed=seed, lockstep=options.lockstep,
+                         speedup=options.speedup)
     clock: AnyClock = (LockstepClock(options.speedup) if options.lockstep
                        else MissionClock(options.speedup))
     run = Engagement(mission, options, recorder, clock)
@@ -727,8 +811,7 @@ async def run_mission(options: RunOptions,
         if not urls:
             ports = free_udp_ports(len(mission.uavs))
             urls = [f"udpin:127.0.0.1:{p}" for p in ports]
-            fleet = BundledFleet(options.mission_path, ports, options,
-                                 folder / "fleet_events.jsonl")
+            fleet = BundledFleet(options.mission_path, ports, options, folder)
         for url in urls:
             try:
                 await run.backend.add_link(url)
@@ -751,8 +834,8 @@ async def run_mission(options: RunOptions,
         period = 1.0 / mission.planner.rate_hz
         driver: Lockstep | None = None
         if isinstance(clock, LockstepClock):
-            assert fleet is not None
-            driver = Lockstep(run.backend, clock, period, fleet.alive)
+            driver = Lockstep(run.backend, clock, period,
+                              fleet.alive if fleet is not None else lambda: True)
             await driver.start(options.discovery_timeout_s)
             found = await driver.discover(len(mission.uavs), options.discovery_timeout_s)
         else:
@@ -770,6 +853,7 @@ async def run_mission(options: RunOptions,
         if on_ready is not None:
             on_ready(run)
         next_t = clock.now()
+        throttle = LateThrottle() if fleet is not None and driver is None else None
         while not stop.is_set():
             decision = run.cycle()
             result = run.decide_outcome(decision)
@@ -781,8 +865,13 @@ async def run_mission(options: RunOptions,
                 await driver.step(decision.t_s + period)
                 continue
             next_t += period
-            if clock.now() > next_t + period:  # fell behind: say so, do not try to catch up
+            late = clock.now() > next_t + period
+            if late:  # fell behind: say so, do not try to catch up
                 run.late_cycles += 1
+                next_t = clock.now()
+            if (throttle is not None and throttle.note(late) and clock.speedup > 1.0
+                    and isinstance(clock, MissionClock)):
+                lower_speedup(run, clock)
                 next_t = clock.now()
             # A plain sleep (the loop re-checks ``stop`` each cycle): wait_for(stop.wait())
             # would create and cancel a task every cycle.
@@ -807,6 +896,7 @@ async def run_mission(options: RunOptions,
                 await run.backend.close()
         if fleet is not None:
             await fleet.stop()
+            merge_truth(report, fleet.truth_path)
         recorder.finish(report, _summary(report))
     return report
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from gcs_occupy.mission import FLAVOURS, Fault, MissionError, load_mission
@@ -112,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="random seed (default: the mission's)")
     p.add_argument("--duration", type=float, help="stop after this many mission seconds")
     p.add_argument("--event-log", help="append the fleet's events (JSON lines) to this file")
+    p.add_argument("--truth", metavar="FILE",
+                   help="write the referee's scorecard (true geometry: exposure, separation, "
+                        "releases, losses) as JSON to FILE when stopping")
     p.add_argument("--signing-key", help="MAVLink 2 signing passphrase (or 64 hex digits)")
     p.add_argument("--loss", action="append", default=[], metavar="PCT[@SYSID]",
                    help="packet loss on every (or one) link")
@@ -163,6 +168,10 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
                 task.cancel()
             if fleet.idle_exit:
                 print(f"no lockstep grant for {args.idle_exit:g} s: exiting", flush=True)
+            if args.truth:
+                truth = {"t_s": round(fleet.world.t_s, 3), "seed": fleet.world.seed,
+                         **fleet.world.scene.truth.as_dict()}
+                Path(args.truth).write_text(json.dumps(truth, indent=1) + "\n")
             stats = fleet.stats()
             print(f"stopped at t={fleet.world.t_s:.1f} s; links {stats['links']}; "
                   f"faults {stats['faults']}", flush=True)

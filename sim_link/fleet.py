@@ -372,8 +372,13 @@ class FleetRunner:
         wall0 = self.clock()
         t0 = w.t_s
         cpu0 = time.process_time()
+        pace = w.speedup
         try:
             while not self._stopping.is_set():
+                if w.speedup != pace:  # SIM_SPEEDUP set: new pace from here, no jump
+                    pace = w.speedup
+                    self.speedup = math.inf if pace <= 0 else pace
+                    wall0, t0 = self.clock(), w.t_s
                 if math.isinf(self.speedup):
                     for _ in range(MAX_CATCHUP_STEPS // 5):
                         w.step()

@@ -99,6 +99,13 @@ def message_interval(target: int, message_id: int, rate_hz: float) -> Outbound:
     return command_long(target, CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
 
 
+def param_set_real(target: int, name: str, value: float) -> Outbound:
+    """PARAM_SET of a REAL32 parameter (answered by PARAM_VALUE)."""
+    return Outbound("PARAM_SET", {
+        "target_system": target, "target_component": 1, "param_id": name.encode("ascii"),
+        "param_value": float(value), "param_type": 9})
+
+
 def weapon_release(target: int, flavour: str, channel: int) -> Outbound:
     """PX4: DO_SET_ACTUATOR (actuator ``channel`` of 1..6 to +1); ArduPilot: DO_SET_SERVO."""
     if flavour == PX4:

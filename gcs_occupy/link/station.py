@@ -374,6 +374,14 @@ class GroundStation:
         for transport in self.transports:
             self.send(message, transport)
 
+    def set_param(self, sysid: int, name: str, value: float) -> bool:
+        """Send PARAM_SET of a REAL32 parameter (PARAM_VALUE answers); False: no such vehicle."""
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            return False
+        vehicle.send(encode.param_set_real(sysid, name, value))
+        return True
+
     # -- lockstep ---------------------------------------------------------------------
     def grant(self, until_s: float) -> None:
         """Let a lockstepped fleet run to ``until_s`` (on every link; grants are absolute,
