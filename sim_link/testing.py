@@ -4,8 +4,12 @@
 - :func:`mission_variant`: the paper's mission (or another file) with fields changed.
 - :class:`AsyncGcs`: a plain pymavlink ground station (sysid 255, component 190) usable
   from the same event loop as an in-process fleet (never blocks the loop).
-- :func:`fleet_process`: the fleet as a subprocess (``python -m sim_link``), parsed
-  endpoints, stopped (SIGTERM, then kill) on exit.
+- :func:`fleet_process`: the fleet as a subprocess (``python -m sim_link``) in its own
+  session, parsed endpoints; its whole process group is stopped (SIGTERM, then SIGKILL) on
+  exit, also when the test fails.
+- :func:`kill_group` / :func:`group_pids`: stop every process of a session a test started;
+  list the live ones (from ``/proc``), so a test can prove none is left.
+- :func:`busy_load`: one busy-loop process per core (or ``procs``) while the block runs.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import contextlib
 import copy
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -181,6 +186,55 @@ class AsyncGcs:
         return await self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout_s, target)
 
 
+# -- processes a test starts --------------------------------------------------------------
+def group_pids(pgid: int) -> list[int]:
+    """The live processes of process group ``pgid``, read from ``/proc``.
+
+    A zombie (exited, not yet reaped by whoever inherited it) is not live: it holds no
+    resources but its process-table slot.
+    """
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:  # gone while we looked
+            continue
+        # "pid (comm) state ppid pgrp ...": comm may hold spaces and parentheses.
+        fields = stat[stat.rindex(")") + 2:].split()
+        if int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
+            pids.append(int(entry.name))
+    return pids
+
+
+def _wait_group(pgid: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while group_pids(pgid):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def kill_group(proc: subprocess.Popen[Any], grace_s: float = 5.0) -> None:
+    """Stop the whole process group ``proc`` leads (started with ``start_new_session``).
+
+    SIGTERM to every member (the run's own shutdown path: it writes its folder), up to
+    ``grace_s`` for all of them to exit, then SIGKILL to whatever is left; the leader is
+    reaped. Children the leader left behind are in its group, so they go too.
+    """
+    pgid = proc.pid
+    for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 5.0)):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, sig)
+        deadline = time.monotonic() + wait_s
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(max(deadline - time.monotonic(), 0.0))
+        if proc.returncode is not None and _wait_group(pgid, deadline - time.monotonic()):
+            return
+
+
 @dataclass
 class FleetProcess:
     proc: subprocess.Popen[str]
@@ -188,14 +242,45 @@ class FleetProcess:
     endpoints: list[dict[str, str]] = field(default_factory=list)
 
     def stop(self, timeout_s: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
+        """Stop the fleet and anything in its process group; its exit code."""
+        kill_group(self.proc, timeout_s)
         return int(self.proc.returncode)
+
+
+# A busy loop that checks, a few hundred times a second, whether its time is up or its
+# parent is gone (then it was orphaned: SIGKILL of the parent leaves no trap to clean up).
+_BUSY_LOOP = """
+import os, sys, time
+end, parent = time.monotonic() + float(sys.argv[1]), os.getppid()
+while time.monotonic() < end and os.getppid() == parent:
+    for _ in range(100_000):
+        pass
+"""
+
+
+def cores() -> int:
+    """The CPUs this process may run on (the container's share, not the host's count)."""
+    return len(os.sched_getaffinity(0))
+
+
+@contextlib.contextmanager
+def busy_load(procs: int | None = None, seconds: float = 600.0
+              ) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """``procs`` busy-loop processes (default: one per core) while the block runs.
+
+    Each is its own session and ends by itself after ``seconds`` or once its parent is gone;
+    leaving the block (normally or by an exception) kills and reaps every one.
+    """
+    children: list[subprocess.Popen[bytes]] = []
+    try:
+        for _ in range(cores() if procs is None else procs):
+            children.append(subprocess.Popen(
+                [sys.executable, "-c", _BUSY_LOOP, repr(float(seconds))],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True))
+        yield children
+    finally:
+        for child in children:
+            kill_group(child, grace_s=2.0)
 
 
 _FIELD = re.compile(r"(\w+)=(\S+)")
@@ -204,10 +289,11 @@ _FIELD = re.compile(r"(\w+)=(\S+)")
 @contextlib.contextmanager
 def fleet_process(mission: str | Path, *args: str, ready_timeout_s: float = 20.0
                   ) -> Iterator[FleetProcess]:
-    """Run ``python -m sim_link MISSION ARGS...`` until ready; terminate it on exit."""
+    """Run ``python -m sim_link MISSION ARGS...`` until ready; on exit (also by an
+    exception) its process group is stopped and the pipes closed."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim_link", str(mission), *args], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, cwd=str(REPO),
+        stderr=subprocess.PIPE, text=True, cwd=str(REPO), start_new_session=True,
     )
     fp = FleetProcess(proc)
     try:
@@ -266,10 +352,14 @@ __all__ = [
     "AsyncGcs",
     "FleetProcess",
     "angle_diff_deg",
+    "busy_load",
     "command_long",
+    "cores",
     "fleet_process",
     "free_tcp_ports",
     "free_udp_ports",
     "gcs_message",
+    "group_pids",
+    "kill_group",
     "mission_variant",
 ]

@@ -1,28 +1,37 @@
 """Helpers for end-to-end tests that run ``occupy run`` as a subprocess and read its folder.
 
-- :func:`occupy_run`: ``python -m gcs_occupy run ...`` with a timeout (the whole process
-  group is killed on expiry, so a hung run cannot leave its fleet behind); returns a
-  :class:`Run` with the exit code, output and the parsed run folder.
-- :func:`wait_for_cpu`: the machine is small and shared; a run at 10x starved of CPU flies
-  late cycles, so wait a little for the load to drop before starting one.
+- :func:`occupy_process`: ``python -m gcs_occupy run ...`` in its own session; leaving the
+  block (normally, by a failed assertion, by a timeout) stops its whole process group, so a
+  run cannot leave its fleet (or mavsdk_server) behind.
+- :func:`occupy_run`: the same, run to its end with a timeout; returns a :class:`Run` with
+  the exit code, output and the parsed run folder.
+- :func:`wait_for_cpu`: the machine is small and shared; a free-running run starved of CPU
+  flies late cycles, so wait a little for the load to drop before starting one (a
+  lockstepped run does not care, and does not wait).
 - :func:`mission_with_faults`: the paper's mission file with ``[[fault]]`` tables appended.
 - :func:`tlog_messages`: the messages of a ``.tlog`` read back with pymavlink.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pymavlink import mavutil
+
+from sim_link.testing import kill_group
+
+__all__ = ["PAPER_MISSION", "Run", "kill_group", "load_run", "mission_with_faults",
+           "occupy_process", "occupy_run", "read_jsonl", "tlog_messages", "wait_for_cpu"]
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_MISSION = REPO / "missions" / "paper_6_3.toml"
@@ -73,43 +82,60 @@ def wait_for_cpu(max_load: float = 1.5, max_wait_s: float = 20.0) -> None:
         time.sleep(2.0)
 
 
-def occupy_run(mission: str | Path, out: Path, *extra: str, speedup: float = 10.0,
-               timeout_s: float = 90.0, headless: bool = True, wait_cpu: bool = True) -> Run:
-    """Run ``occupy run MISSION --speedup K [--headless] --out OUT EXTRA...`` to its end."""
-    args = [sys.executable, "-m", "gcs_occupy", "run", str(mission), "--speedup", f"{speedup:g}",
+def free_running(extra: Sequence[str]) -> bool:
+    """Whether ``occupy run ... EXTRA`` flies free running (its speed then depends on the
+    machine): against vehicles it did not start, with ``--no-lockstep``, or through MAVSDK."""
+    args = list(extra)
+    return "--connect" in args or "--no-lockstep" in args or any(
+        pair == ("--backend", "mavsdk") for pair in itertools.pairwise(args))
+
+
+def occupy_args(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
+                headless: bool = True) -> list[str]:
+    speed = speedup if isinstance(speedup, str) else f"{speedup:g}"
+    return [sys.executable, "-m", "gcs_occupy", "run", str(mission), "--speedup", speed,
             "--out", str(out), *(["--headless"] if headless else []), *extra]
-    if wait_cpu:
-        wait_for_cpu()
-    start = time.monotonic()
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+
+
+@contextlib.contextmanager
+def occupy_process(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
+                   headless: bool = True) -> Iterator[subprocess.Popen[str]]:
+    """``occupy run`` started in its own session (stdout and stderr piped); its whole
+    process group is stopped when the block ends, however it ends."""
+    proc = subprocess.Popen(occupy_args(mission, out, *extra, speedup=speedup,
+                                        headless=headless),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=str(REPO), start_new_session=True)
     try:
-        stdout, stderr = proc.communicate(timeout=timeout_s)
-        rc: int | None = proc.returncode
-    except subprocess.TimeoutExpired:
+        yield proc
+    finally:
         kill_group(proc)
-        stdout, stderr = proc.communicate()
-        rc = None
-    return load_run(Run(args, out, rc, stdout, stderr, time.monotonic() - start))
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
 
 
-def kill_group(proc: subprocess.Popen[str]) -> None:
-    """SIGTERM then SIGKILL the process group of ``proc`` (a session we started)."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
+def occupy_run(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
+               timeout_s: float = 90.0, headless: bool = True,
+               wait_cpu: bool | None = None) -> Run:
+    """Run ``occupy run MISSION --speedup K [--headless] --out OUT EXTRA...`` to its end.
+
+    ``wait_cpu`` (default: for free-running runs only) waits for the load to drop first.
+    On ``timeout_s`` the run's process group is stopped and ``returncode`` is None.
+    """
+    if free_running(extra) if wait_cpu is None else wait_cpu:
+        wait_for_cpu()
+    start = time.monotonic()
+    with occupy_process(mission, out, *extra, speedup=speedup, headless=headless) as proc:
+        args = list(map(str, proc.args))  # type: ignore[arg-type]  # the list given above
         try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            return
-        try:
-            proc.wait(5.0)
-            if sig == signal.SIGTERM:
-                # the leader is gone; its children (fleet, mavsdk_server) may not be
-                os.killpg(proc.pid, signal.SIGKILL)
-            return
+            stdout, stderr = proc.communicate(timeout=timeout_s)
+            rc: int | None = proc.returncode
         except subprocess.TimeoutExpired:
-            continue
-        except ProcessLookupError:
-            return
+            kill_group(proc)
+            stdout, stderr = proc.communicate()
+            rc = None
+    return load_run(Run(args, out, rc, stdout, stderr, time.monotonic() - start))
 
 
 def load_run(run: Run) -> Run:
