@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Awaitable, Callable
 
 from rich import box
 from rich.console import Console, Group, RenderableType
@@ -158,16 +159,24 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
 
 
 class Dashboard:
-    """Renders the latest snapshot at a fixed rate until stopped."""
+    """Renders the latest snapshot at a fixed rate until stopped.
 
-    def __init__(self, console: Console | None = None, refresh_hz: float = 4.0) -> None:
+    The rate is for people, so in wall time: ``now`` (seconds) and ``sleep`` default to the
+    event loop's; a test injects its own to check the schedule without waiting for it.
+    """
+
+    def __init__(self, console: Console | None = None, refresh_hz: float = 4.0, *,
+                 now: Callable[[], float] | None = None,
+                 sleep: Callable[[float], Awaitable[None]] = asyncio.sleep) -> None:
         self.console = console or Console()
         self.refresh_hz = refresh_hz
         self.snapshot: Snapshot | None = None
         self.frames = 0
+        self._now = now
+        self._sleep = sleep
 
     def publish(self, snapshot: Snapshot) -> None:
-        """Called by the planner each cycle: keep a reference, render nothing."""
+        """Called by the run each cycle: keep a reference, render nothing."""
         self.snapshot = snapshot
 
     def frame(self) -> RenderableType:
@@ -181,18 +190,19 @@ class Dashboard:
 
         The frame is built here, from the snapshot as it is between two cycles; laying it out
         and writing it to the terminal happen in a worker thread, so a slow terminal delays
-        the next frame, never the planning loop.
+        the next frame, never the planning loop. A late frame is not made up for: the next
+        one is a whole period after it.
         """
-        loop = asyncio.get_running_loop()
+        now = self._now or asyncio.get_running_loop().time
         period = 1.0 / self.refresh_hz
         with Live(self.frame(), console=self.console, auto_refresh=False,
                   screen=False, transient=False) as live:
             try:
-                next_t = loop.time()
+                next_t = now()
                 while True:
                     live.update(self.frame())
                     await asyncio.to_thread(live.refresh)
-                    next_t = max(next_t + period, loop.time())
-                    await asyncio.sleep(next_t - loop.time())
+                    next_t = max(next_t + period, now())
+                    await self._sleep(next_t - now())
             finally:
                 live.update(self.frame(), refresh=True)

@@ -167,28 +167,53 @@ def test_p_colour_coding(mission: Mission) -> None:
         assert f"{ANSI['red']}0.111" in styled
 
 
+class FakeTime:
+    """Wall time for the dashboard that moves only when it sleeps; sleep ``late`` oversleeps
+    by ``late_by_s`` (a slow terminal), and the last one never returns (until cancelled)."""
+
+    def __init__(self, sleeps: int, late: int, late_by_s: float) -> None:
+        self.t, self.asked, self.limit = 1000.0, [], sleeps
+        self.late, self.late_by_s = late, late_by_s
+        self.done = asyncio.Event()
+
+    def now(self) -> float:
+        return self.t
+
+    async def sleep(self, dt: float) -> None:
+        self.asked.append(dt)
+        if len(self.asked) == self.limit:
+            self.done.set()
+            await asyncio.Event().wait()
+        self.t += dt + (self.late_by_s if len(self.asked) == self.late else 0.0)
+        await asyncio.sleep(0)
+
+
 def test_publish_does_not_render_and_run_refreshes_at_its_rate(mission: Mission) -> None:
     snap = make_snapshot(mission)
     out = io.StringIO()
+    fake = FakeTime(sleeps=8, late=3, late_by_s=0.6)
     board = dashboard.Dashboard(Console(file=out, width=120, force_terminal=True),
-                                refresh_hz=4.0)
-    for _ in range(50):  # the planner's cycles: no frame, no output
+                                refresh_hz=4.0, now=fake.now, sleep=fake.sleep)
+    for _ in range(50):  # the run's cycles: no frame, no output
         board.publish(snap)
     assert board.frames == 0 and out.getvalue() == ""
     assert board.snapshot is snap
 
-    async def run_for(seconds: float) -> int:
+    async def run_until_done() -> int:
         task = asyncio.create_task(board.run())
-        await asyncio.sleep(seconds)
-        before_cancel = board.frames
-        # Publishing while it runs is still just a reference swap.
-        board.publish(snap)
-        assert board.frames == before_cancel
+        await fake.done.wait()
+        frames = board.frames
+        board.publish(snap)  # publishing while it runs is still just a reference swap
+        assert board.frames == frames
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
-        return before_cancel
+        return frames
 
-    frames = asyncio.run(run_for(1.0))
-    assert 2 <= frames <= 7, frames  # ~4 Hz (+ the first frame) for 1 s
+    frames = asyncio.run(run_until_done())
+    assert frames == 1 + len(fake.asked)  # the first frame, then one per period
+    # One period (4 Hz) between frames; after the slow one, the next frame at once and the
+    # schedule restarts from there (no burst to catch up).
+    assert fake.asked == pytest.approx([0.25, 0.25, 0.25, 0.0, 0.25, 0.25, 0.25, 0.25])
+    assert board.frames == frames + 1  # the final frame on the way out
     assert "FORM_UP" in out.getvalue() and "threat" in out.getvalue()

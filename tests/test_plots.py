@@ -14,12 +14,15 @@ import math
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 from PIL import Image
 
+from gcs_occupy.cli import main
 from gcs_occupy.mission import load_mission
 from gcs_occupy.model import max_turn_rate
 from gcs_occupy.planner import Phase, Planner, TrackState, VehicleState
@@ -117,9 +120,30 @@ def run_copy(recorded_run: Path, tmp_path: Path) -> Path:
     return folder
 
 
-def _plot(*args: str | Path, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+def _plot_process(*args: str | Path, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    """``occupy plot`` as its own process: the real entry point, once."""
     return subprocess.run([sys.executable, "-m", "gcs_occupy", "plot", *map(str, args)],
                           capture_output=True, text=True, timeout=60, cwd=cwd)
+
+
+@dataclass
+class Plotted:
+    returncode: int
+    stderr: str
+
+
+Plot = Callable[..., Plotted]
+
+
+@pytest.fixture
+def plot(capsys: pytest.CaptureFixture[str]) -> Plot:
+    """``occupy plot ARGS`` through the CLI's ``main`` in this process (no interpreter and
+    matplotlib start-up per call); its exit code and what it printed on stderr."""
+    def run(*args: str | Path) -> Plotted:
+        capsys.readouterr()
+        code = main(["plot", *map(str, args)])
+        return Plotted(code, capsys.readouterr().err)
+    return run
 
 
 def _assert_png(path: Path) -> None:
@@ -134,16 +158,17 @@ def _assert_png(path: Path) -> None:
 
 
 def test_plot_writes_three_pngs(run_copy: Path) -> None:
-    result = _plot(run_copy)
+    result = _plot_process(run_copy)
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
+    assert result.stderr.startswith("occupy: wrote "), result.stderr
     for name in PNGS:
         _assert_png(run_copy / name)
 
 
-def test_out_dir_and_mission_option(run_copy: Path, tmp_path: Path) -> None:
+def test_out_dir_and_mission_option(run_copy: Path, tmp_path: Path, plot: Plot) -> None:
     out = tmp_path / "pngs" / "nested"
-    result = _plot(run_copy, "--mission", MISSION_PATH, "--out", out, cwd=tmp_path)
+    result = plot(run_copy, "--mission", MISSION_PATH, "--out", out)
     assert result.returncode == 0, result.stderr
     for name in PNGS:
         _assert_png(out / name)
@@ -162,19 +187,19 @@ def test_loaded_run_has_what_the_map_draws(recorded_run: Path) -> None:
     assert run.skipped_lines == 0 and run.notes == []
 
 
-def test_truncated_last_line_is_skipped(run_copy: Path) -> None:
+def test_truncated_last_line_is_skipped(run_copy: Path, plot: Plot) -> None:
     cycles = run_copy / "cycles.jsonl"
     text = cycles.read_text()
     lines = text.splitlines(keepends=True)
     cycles.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
     assert load_run(run_copy).skipped_lines == 1
-    result = _plot(run_copy)
+    result = plot(run_copy)
     assert result.returncode == 0, result.stderr
     for name in PNGS:
         _assert_png(run_copy / name)
 
 
-def test_partial_run_without_report_or_events(run_copy: Path) -> None:
+def test_partial_run_without_report_or_events(run_copy: Path, plot: Plot) -> None:
     """A run killed early: no report.json, no events.jsonl, half the cycles; the mission
     comes from the folder's own copy."""
     (run_copy / "report.json").unlink()
@@ -185,7 +210,7 @@ def test_partial_run_without_report_or_events(run_copy: Path) -> None:
     run = load_run(run_copy)
     assert run.geometry.source == "mission paper_6_3"
     assert run.outcome == "unfinished" and run.releases == [] and run.kill_t_s is None
-    result = _plot(run_copy)
+    result = plot(run_copy)
     assert result.returncode == 0, result.stderr
     for name in PNGS:
         _assert_png(run_copy / name)
@@ -216,29 +241,32 @@ def _elsewhere_mission(path: Path) -> Path:
     return path
 
 
-def test_a_mission_outside_missions_plots_with_the_runs_own_copy(tmp_path: Path) -> None:
+def test_a_mission_outside_missions_plots_with_the_runs_own_copy(
+        tmp_path: Path, plot: Plot, monkeypatch: pytest.MonkeyPatch) -> None:
     source = _elsewhere_mission(tmp_path / "scratch" / "far_field.toml")
     folder = tmp_path / "runs" / "far_field-20260101T000000Z"
     _fly(source, folder, max_cycles=30)
     assert (folder / MISSION_FILE).read_bytes() == source.read_bytes()
     source.unlink()  # the run folder alone must do
+    monkeypatch.chdir(tmp_path)  # and no missions/ folder around
     run = load_run(folder)
     assert run.geometry.source == "mission far_field"
     assert run.geometry.p_release == pytest.approx(0.6)
     assert run.geometry.enemy_radar_range_m == pytest.approx(9000.0)
     assert run.mission_note is None and run.notes == []
-    result = _plot(folder, cwd=tmp_path)
+    result = plot(folder)
     assert result.returncode == 0, result.stderr
     assert "defaults" not in result.stderr and "occupy: note:" not in result.stderr, result.stderr
     for name in PNGS:
         _assert_png(folder / name)
 
 
-def test_older_folder_without_mission_toml_plots_with_one_note(run_copy: Path) -> None:
+def test_older_folder_without_mission_toml_plots_with_one_note(run_copy: Path,
+                                                              plot: Plot) -> None:
     (run_copy / MISSION_FILE).unlink()
     run = load_run(run_copy)
     assert run.geometry.source == "mission paper_6_3"  # found by name under missions/
-    result = _plot(run_copy)
+    result = plot(run_copy)
     assert result.returncode == 0, result.stderr
     notes = [line for line in result.stderr.splitlines() if line.startswith("occupy: note:")]
     assert len(notes) == 1 and MISSION_FILE in notes[0] and "paper_6_3.toml" in notes[0], (
@@ -268,8 +296,8 @@ def _bad_inputs(tmp_path: Path) -> dict[str, list[str | Path]]:
 
 @pytest.mark.parametrize("case", ["missing", "file", "empty_dir", "empty_cycles", "garbage",
                                   "bad_mission"])
-def test_bad_input_exits_2_with_one_line(case: str, tmp_path: Path) -> None:
-    result = _plot(*_bad_inputs(tmp_path)[case])
+def test_bad_input_exits_2_with_one_line(case: str, tmp_path: Path, plot: Plot) -> None:
+    result = plot(*_bad_inputs(tmp_path)[case])
     assert result.returncode == 2, (result.returncode, result.stderr)
     assert "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()
