@@ -31,7 +31,7 @@ def _positive(text: str) -> float:
 
 
 def _speedup(text: str) -> float:
-    if text.lower() == "max":
+    if text.lower() in ("max", "inf"):
         return math.inf
     value = _positive(text)
     if not math.isfinite(value):

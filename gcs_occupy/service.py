@@ -166,8 +166,11 @@ class Engagement:
         STATUSTEXT is only logged)."""
         if sysid not in self.missiles:
             return
+        fleet_t_s = t_s
+        if not self.clock.lockstep:
+            t_s = self.clock.now()  # free running: the fleet's clock is not ours
         record: dict[str, Any] = {"event": "judgement", "t_s": round(t_s, 3), "sysid": sysid,
-                                  "judgement": kind.value}
+                                  "judgement": kind.value, "fleet_t_s": round(fleet_t_s, 3)}
         if value:
             record["range_m"] = value
         self.event(record)

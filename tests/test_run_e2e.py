@@ -1,18 +1,23 @@
 """End to end: ``occupy run`` flies the paper's engagement over real MAVLink/UDP (issue #4).
 
 Every run here is ``python -m gcs_occupy run ...`` in its own process, with the bundled
-SITL fleet (itself a subprocess) or a fleet started separately, at ``--speedup 10``. The
-paper's run, the ArduPlane run and the fault run are each made once (module-scoped
-fixtures) and shared by several tests. The runs are made one at a time: the machine is
-small, and two runs at 10x starve each other (late cycles, offboard-loss failsafes).
+SITL fleet (itself a subprocess) or a fleet started separately. Mission runs fly in
+lockstep as fast as both sides can (``--speedup max``): the outcome is then the same on a
+loaded machine as on a quiet one. Two runs fly free (``--no-lockstep``, or MAVSDK, which
+keeps its own wall-clock timers) at 2x, PX4 and ArduPlane, over a shorter geometry (the
+target starts at 30 km instead of 50 km) to keep the suite short, and one checks that a
+free run whose cycles fall behind lowers the fleet's SIM_SPEEDUP. The paper's run, the
+ArduPlane run and the fault run are each made once (module-scoped fixtures) and shared.
 
-``--duration 300`` bounds every run at 30 s of wall time: the paper's kill comes at about
-150 mission seconds, so a healthy run is never cut short by it, and a broken one ends
-``timeout`` quickly instead of flying the mission's full 600 s.
+``--duration 300`` bounds every run: the paper's kill comes at about 130 mission seconds,
+so a healthy run is never cut short by it, and a broken one ends ``timeout`` quickly
+instead of flying the mission's full 600 s.
 """
 
 from __future__ import annotations
 
+import itertools
+import json
 import math
 import os
 import signal
@@ -35,7 +40,6 @@ from runs import (
     occupy_run,
     read_jsonl,
     tlog_messages,
-    wait_for_cpu,
 )
 
 from gcs_occupy.mission import Mission, load_mission
@@ -44,9 +48,11 @@ from sim_link.testing import fleet_process, free_udp_ports
 
 pytestmark = pytest.mark.slow
 
-SPEEDUP = 10.0
+SPEEDUP = math.inf  # lockstep, as fast as both sides can
+FREE_SPEEDUP = 2.0
 DURATION = ["--duration", "300"]
-RUN_TIMEOUT_S = 75.0  # 30 s of flying at 10x, start-up and shutdown, on a loaded machine
+RUN_TIMEOUT_S = 120.0  # a lockstepped run takes 10-30 s by the machine's load; generous
+FREE_TIMEOUT_S = 150.0  # about 100 mission s at 2x, start-up and shutdown
 GCS_SYSID = 255
 CMD_DO_REPOSITION = 192
 LEAD_MATCH_M = 5.0  # "within a few metres": leads are logged to 0.1 m, lat/lon_int ~1 cm
@@ -257,8 +263,32 @@ def assert_mavlogdump_reads(run: Run) -> None:
 def test_paper_run_destroys_the_target_and_loses_no_uav(paper_run: Run) -> None:
     assert_target_destroyed(paper_run)
     assert_no_losses(paper_run)
-    assert paper_run.report is not None and paper_run.report["speedup"] == SPEEDUP
+    report = paper_run.report
+    assert report is not None and report["speedup"] == "max" and report["lockstep"] is True
+    assert report["late_cycles"] == 0, paper_run.describe()
     assert (paper_run.folder / "summary.txt").read_text().startswith("mission paper_6_3")
+
+
+def test_paper_run_reports_the_referee_and_the_ground_station_view(paper_run: Run) -> None:
+    report = paper_run.report
+    assert report is not None
+    truth = json.loads((paper_run.folder / "truth.json").read_text())
+    assert report["referee"] == truth
+    # the referee's figure where both views measure one, and both are kept
+    for key in ("min_separation_m", "sector_exposure_s", "max_continuous_sector_exposure_s"):
+        assert report["figures_from"][key] == "referee"
+        assert report[key] == truth[key]
+        assert key in report["ground_station"]
+    # the two views of the separation agree to a few metres (telemetry vs truth)
+    assert abs(report["ground_station"]["min_separation_m"] - truth["min_separation_m"]) < 50.0
+    # one clock: the referee's kill time is the ground station's
+    assert truth["kill_t_s"] == report["kill_t_s"]
+    assert [r["hit"] for r in truth["releases"]] == [r["hit"] for r in report["releases"]]
+    fleet_kill = [e for e in _fleet_truth(paper_run) if e["event"] == "target_destroyed"]
+    judged = [e for e in paper_run.events if e.get("event") == "judgement"
+              and e.get("judgement") == "target_destroyed"]
+    assert len(fleet_kill) == len(judged) == 1
+    assert fleet_kill[0]["t_s"] == judged[0]["t_s"] == report["kill_t_s"]
 
 
 def test_paper_run_releases_from_outside_the_radar_sector(paper_run: Run,
@@ -296,12 +326,61 @@ def test_ardupilot_tlog_holds_the_reposition_commands(ardupilot_run: Run,
     assert_tlog_holds_setpoints(ardupilot_run, mission, "COMMAND_INT")
 
 
+def _near_mission(folder: Path) -> Path:
+    """The paper's mission with the target starting at (30, 30) km: a shorter engagement."""
+    text = PAPER_MISSION.read_text()
+    assert text.count("position_km = [50, 50]") == 1
+    path = folder / "paper_near.toml"
+    path.write_text(text.replace("position_km = [50, 50]", "position_km = [30, 30]"))
+    return path
+
+
+def assert_free_engagement(run: Run, mission: Mission) -> None:
+    assert_target_destroyed(run)
+    assert_no_losses(run)
+    assert_releases_outside_sector(run, mission)
+    assert run.report is not None and run.report["lockstep"] is False
+    assert 0.0 <= run.report["late_fraction"] <= 1.0
+    assert run.report["min_separation_m"] >= mission.planner.safe_distance_m, run.describe()
+
+
 @pytest.mark.peer
-def test_mavsdk_backend_against_px4_fleet(tmp_path: Path, mission: Mission) -> None:
-    run = occupy_run(PAPER_MISSION, tmp_path / "run", "--backend", "mavsdk", *DURATION,
-                     speedup=SPEEDUP, timeout_s=RUN_TIMEOUT_S)
+def test_mavsdk_backend_flies_free_against_px4_fleet(tmp_path: Path, mission: Mission) -> None:
+    run = occupy_run(_near_mission(tmp_path), tmp_path / "run", "--backend", "mavsdk",
+                     *DURATION, speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
     assert run.report is not None and run.report["backend"] == "mavsdk", run.describe()
-    assert_paper_engagement(run, mission)
+    assert_free_engagement(run, mission)
+
+
+def test_free_running_ardupilot_fleet(tmp_path: Path, mission: Mission) -> None:
+    run = occupy_run(_near_mission(tmp_path), tmp_path / "run", "--no-lockstep", "--flavour",
+                     "ardupilot", *DURATION, speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
+    assert_free_engagement(run, mission)
+    assert run.report is not None and run.report["speedup"] == FREE_SPEEDUP
+
+
+def test_free_running_behind_its_cycles_lowers_the_fleet_speedup(tmp_path: Path) -> None:
+    # 100x: 1000 planning cycles per wall second, more than any machine here runs, so the
+    # cycles fall behind; the run halves SIM_SPEEDUP on the fleet (and its own clock).
+    run = occupy_run(PAPER_MISSION, tmp_path / "run", "--no-lockstep", "--duration", "60",
+                     speedup=100.0, timeout_s=RUN_TIMEOUT_S)
+    assert not run.timed_out, run.describe()
+    _no_traceback(run)
+    lowered = [e for e in run.events if e.get("event") == "speedup_lowered"]
+    assert lowered, run.describe()
+    assert lowered[0]["from"] == 100.0 and lowered[0]["to"] == 50.0
+    for a, b in itertools.pairwise(lowered):
+        assert b["from"] == a["to"] and b["to"] == max(1.0, a["to"] / 2)
+    assert run.report is not None and run.report["speedup"] == lowered[-1]["to"]
+    assert run.report["late_cycles"] > 0 and run.report["late_fraction"] > 0.0
+    # the fleet took it: PARAM_SET from us, PARAM_VALUE SIM_SPEEDUP with the value back
+    msgs = tlog_messages(run.folder / "flight.tlog", ["PARAM_SET", "PARAM_VALUE"])
+    sets = [m.param_value for m in msgs if m.get_type() == "PARAM_SET"
+            and m.param_id == "SIM_SPEEDUP" and m.get_srcSystem() == GCS_SYSID]
+    acks = [m.param_value for m in msgs if m.get_type() == "PARAM_VALUE"
+            and m.param_id == "SIM_SPEEDUP"]
+    assert sets == [e["to"] for e in lowered]
+    assert lowered[0]["to"] in acks
 
 
 # -- faults and a fleet started separately ------------------------------------------------------
@@ -355,14 +434,12 @@ def test_vehicle_failure_the_other_two_re_form(fault_run: Run) -> None:
 
 def test_connect_to_a_fleet_started_separately(tmp_path: Path, mission: Mission) -> None:
     ports = free_udp_ports(len(mission.uavs))
-    wait_for_cpu()
-    with fleet_process(PAPER_MISSION, "--ports", ",".join(map(str, ports)), "--speedup",
-                       f"{SPEEDUP:g}", "--event-log", str(tmp_path / "fleet_events.jsonl")
-                       ) as fleet:
+    with fleet_process(PAPER_MISSION, "--ports", ",".join(map(str, ports)), "--lockstep",
+                       "--event-log", str(tmp_path / "fleet_events.jsonl")) as fleet:
         urls = [e["pymavlink"] for e in fleet.endpoints]
         assert len(urls) == len(mission.uavs), fleet.lines
         connect = [a for url in urls for a in ("--connect", url)]
-        run = occupy_run(PAPER_MISSION, tmp_path / "run", *connect, *DURATION,
+        run = occupy_run(PAPER_MISSION, tmp_path / "run", *connect, "--lockstep", *DURATION,
                          speedup=SPEEDUP, timeout_s=RUN_TIMEOUT_S, wait_cpu=False)
         assert fleet.proc.poll() is None, "occupy run must not stop a fleet it did not start"
     links = {e.get("link") for e in run.events if e.get("event") == "vehicle_discovered"}
@@ -379,7 +456,10 @@ def test_connect_to_a_fleet_started_separately(tmp_path: Path, mission: Mission)
     ("run", str(PAPER_MISSION), "--headless", "--connect", "foo:bar"),
     ("run", str(REPO / "missions" / "no_such_mission.toml"), "--headless"),
     ("run", str(PAPER_MISSION), "--headless", "--speedup", "-1"),
-], ids=["connect-foo-bar", "missing-mission", "negative-speedup"])
+    ("run", str(PAPER_MISSION), "--headless", "--no-lockstep", "--speedup", "max"),
+    ("run", str(PAPER_MISSION), "--headless", "--backend", "mavsdk", "--lockstep"),
+], ids=["connect-foo-bar", "missing-mission", "negative-speedup", "free-running-max",
+        "mavsdk-lockstep"])
 def test_bad_input_exits_2_with_one_line(tmp_path: Path, args: tuple[str, ...]) -> None:
     r = subprocess.run([sys.executable, "-m", "gcs_occupy", *args, "--out",
                         str(tmp_path / "run")], capture_output=True, text=True, timeout=30,
@@ -394,10 +474,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path: Path, args: tuple[str, ...]) 
 @pytest.fixture
 def running_occupy(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], Path]]:
     out = tmp_path / "run"
-    wait_for_cpu()
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcs_occupy", "run", str(PAPER_MISSION), "--headless",
-         "--speedup", f"{SPEEDUP:g}", "--out", str(out)],
+         "--speedup", "10", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
         start_new_session=True)
     try:
