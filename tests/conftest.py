@@ -1,8 +1,19 @@
-"""Shared fixtures. Keep this small: helpers live in modules beside it."""
+"""Shared fixtures, and the session's guard against processes a test leaves behind.
+
+Every process the tests start inherits ``GCS_OCCUPY_TEST_SESSION`` (unique to this pytest
+run); when the session ends, any process still carrying it is listed, stopped, and the run
+fails: the finalisers of the helpers (``sim_link.testing``, ``runs``, ``broker``) should have
+stopped it. Keep this small: helpers live in modules beside it.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import sys
+import time
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,6 +21,52 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from broker import Broker, running_broker
+
+SESSION_TAG = "GCS_OCCUPY_TEST_SESSION"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    os.environ[SESSION_TAG] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+
+
+def tagged_processes(tag: str) -> dict[int, str]:
+    """Live processes (not this one) whose environment holds ``SESSION_TAG=tag``: pid ->
+    command line."""
+    needle = f"{SESSION_TAG}={tag}".encode()
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle not in (entry / "environ").read_bytes().split(b"\0"):
+                continue
+            stat = (entry / "stat").read_text()
+            if stat[stat.rindex(")") + 2] in "ZX":
+                continue
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(
+                errors="replace").strip()
+        except OSError:  # gone, or not ours to read
+            continue
+        found[int(entry.name)] = cmdline[:200]
+    return found
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    tag = os.environ.get(SESSION_TAG)
+    left = tagged_processes(tag) if tag else {}
+    if not left:
+        return
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in left:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, sig)
+        time.sleep(1.0)
+        if not tagged_processes(tag or ""):
+            break
+    lines = "\n".join(f"  {pid}: {cmd}" for pid, cmd in sorted(left.items()))
+    print(f"\nconftest: {len(left)} process(es) started by the tests outlived them "
+          f"(stopped now):\n{lines}", file=sys.stderr)
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture
