@@ -15,7 +15,9 @@ if ! command -v mosquitto >/dev/null 2>&1 && [ ! -x /usr/sbin/mosquitto ]; then
     || { echo "tools/test.sh: could not install mosquitto" >&2; exit 1; }
 fi
 
-"$BIN/pytest" "$@"
+# The slowest tests are printed every time: the suite has a time budget (10 minutes on two
+# loaded cores), and this is where it goes.
+"$BIN/pytest" --durations=15 "$@"
 status=$?
 if [ "$status" -eq 5 ]; then
   echo "tools/test.sh: pytest collected no tests; that is a failure" >&2
