@@ -1,11 +1,18 @@
-"""Headless runs: one log line per phase change, release, kill and loss."""
+"""``occupy run`` watched from the terminal: the live dashboard, or (headless) one log line
+per phase change, release, kill and loss."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import sys
 from typing import Any
 
-from .service import Engagement, RunOptions, Snapshot, run_mission
+from rich.console import Console
+
+from .dashboard import Dashboard
+from .runview import Snapshot
+from .service import Engagement, RunOptions, run_mission
 
 _LOGGED = {"planner", "release", "release_judged", "release_failed", "link_lost",
            "link_regained", "vehicle_discovered", "engage_failed", "takeoff", "bus",
@@ -36,3 +43,23 @@ async def run_with_log(options: RunOptions) -> dict[str, Any]:
         run.listeners.append(lambda snap: log(snap, run))
 
     return await run_mission(options, on_ready=attach)
+
+
+async def run_with_dashboard(options: RunOptions, console: Console | None = None
+                             ) -> dict[str, Any]:
+    dashboard = Dashboard(console)
+    task: asyncio.Task[None] | None = None
+
+    def attach(run: Engagement) -> None:
+        nonlocal task
+        run.listeners.append(dashboard.publish)
+        dashboard.publish(run.snapshot)
+        task = asyncio.create_task(dashboard.run(), name="dashboard")
+
+    try:
+        return await run_mission(options, on_ready=attach)
+    finally:
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
