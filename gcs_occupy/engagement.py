@@ -1,48 +1,61 @@
-"""The in-process reference runner: the planner in a closed loop with a small kinematic world.
+"""The in-process runner: the planner in a closed loop with the bundled fleet's scene.
 
-This is for tests and batch evaluation, not a simulator of vehicles (``sim_link`` is, with
-MAVLink and its own physics). Everything is synchronous and seeded, so a run is a pure
-function of ``(mission, options, seed)``.
+For tests and batch evaluation. It flies the same world as ``occupy run`` against the bundled
+fleet (:class:`sim_link.scene.Scene`: the same physics, target motions, referee, faults and
+seeded draws), without MAVLink: everything is synchronous, so a run is a pure function of
+``(mission, options, seed)``.
 
-World, per step of ``1 / planner.rate_hz`` seconds (the planning period; ``substeps`` splits
-it for the physics):
+Per planning period (``1 / planner.rate_hz``), as the lockstepped ground station does:
 
-* **Our UAVs** - the discrete unicycle of model-spec 5.1 (:func:`unicycle_step`) with an
-  "autopilot" in front of it: turn rate ``clip(wrap(course - theta) / course_lead_s, +-u_max)``
-  toward the commanded course (the law the planner's course command assumes), speed toward
-  the command within the airframe's speed and acceleration limits, altitude first order
-  (10 s time constant) within the climb-rate limit. A loiter setpoint is flown as a
-  constant-rate turn at the commanded radius.
-* **The target** - the mission's straight line (or constant-rate turn for ``motion="turn"``).
-* **The judge** - a release kills with the mission's kill probability (seeded RNG) if, at
-  release, the target is within our missile range and within the off-boresight limit of the
-  releasing UAV; either way one missile is spent. The enemy *locks* a UAV it has held
-  continuously inside its sector and within its radar range for ``lock_time_s`` and, while
-  the lock holds and the UAV is within its missile range, fires (one missile per
-  ``release_interval_s``), killing with its kill probability.
-* **Faults** - ``vehicle_failure`` entries of the mission (and ``failures`` passed in) remove a
-  UAV at their start time: it stops reporting and counts as a loss.
+* **What the planner sees** - each vehicle as its latest telemetry sample (taken at the
+  fleet's ``telemetry_rate_hz``), and the target only through a
+  :class:`~gcs_occupy.tracks.TrackTable` fed with the target as the vehicles report it by
+  ADS-B (:data:`sim_link.telemetry.ADSB_RATE_HZ`, while some live UAV is within surveillance
+  range), extrapolated to the cycle's time. A killed target is reported to the planner as
+  destroyed at its last track.
+* **What the planner does** - its setpoints are flown the way the PX4 autopilot flies a
+  SET_POSITION_TARGET with a lead point and a velocity (or a bare position to loiter
+  around): :meth:`sim_link.physics.FleetState.command_target`, the same method the
+  autopilot emulation calls; its releases are judged by the scene's referee at once.
+* **The physics** - ``scene.step()`` at ``sim.physics_rate_hz`` until the next cycle.
 
-Outcomes: ``target_destroyed``, ``fleet_lost``, ``aborted``, ``missiles_spent`` (every live
-UAV out of missiles, target alive), ``target_escaped`` (a straight target faster than every
-live UAV, with every UAV more than ``escape_margin_m`` behind its beam: it can never be caught
-again) and ``timeout``.
+The figures come from :mod:`gcs_occupy.scorecard`: the scene's truth (exposure, separation,
+releases, losses, the kill), ``time_to_occupy_s`` from the planner's per-UAV values, and the
+outcome from :func:`~gcs_occupy.scorecard.decide_outcome` (a kill ends the run
+:data:`~gcs_occupy.scorecard.EGRESS_S` after it, as ``occupy run`` does).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
-from .mission import Mission
-from .model import max_turn_rate, radar_sector, unicycle_step, wrap_pi
-from .model._types import FloatArray
-from .planner import Decision, Phase, Planner, TrackState, VehicleState
+from sim_link.faults import make_fault
+from sim_link.physics import PX4_LOITER_RADIUS_M
+from sim_link.scene import Scene
+from sim_link.telemetry import ADSB_RATE_HZ
 
-_ALT_TIME_CONSTANT_S = 10.0
+from .link.convert import Track
+from .mission import Mission
+from .model import planning_to_geodetic
+from .model._types import FloatArray
+from .planner import Decision, Phase, Planner, Setpoint, TrackState, VehicleState
+from .protocol import Judgement, LossCause, Outcome
+from .scorecard import (
+    FIRED,
+    ExitState,
+    RunScore,
+    decide_outcome,
+    escaped,
+    off_boresight_rad,
+)
+from .tracks import TrackTable
+
+_EPS_S = 1e-9
 
 
 @dataclass(frozen=True)
@@ -59,17 +72,22 @@ class ReleaseRecord:
 class Loss:
     sysid: int
     t_s: float
-    cause: str  # "enemy missile" or "failure"
+    cause: LossCause
 
 
 @dataclass
 class EngagementResult:
-    """What one closed-loop run produced; ``summary()`` is the table row."""
+    """What one closed-loop run produced; ``summary()`` is the table row.
 
-    outcome: str
+    ``truth`` is the scene's :meth:`~gcs_occupy.scorecard.RunScore.as_dict` (the keys of
+    ``report.json``).
+    """
+
+    outcome: Outcome
     end_s: float
     seed: int
     time_to_occupy_s: float | None
+    kill_t_s: float | None
     phase_times_s: dict[str, float]
     releases: list[ReleaseRecord]
     losses: list[Loss]
@@ -77,12 +95,13 @@ class EngagementResult:
     exposure_max_s: dict[int, float]
     exposure_total_s: dict[int, float]
     leader_sysids: list[int]
+    truth: dict[str, Any] = field(repr=False)
     t_s: FloatArray = field(repr=False)
     P: dict[int, FloatArray] = field(repr=False)
     P_best: dict[int, FloatArray] = field(repr=False)
     distance_m: dict[int, FloatArray] = field(repr=False)
     m: dict[int, FloatArray] = field(repr=False)
-    leader: FloatArray = field(repr=False)  # leader sysid per step
+    leader: FloatArray = field(repr=False)  # leader sysid per cycle
     xy_m: dict[int, FloatArray] = field(repr=False)
     target_xy_m: FloatArray = field(repr=False)
     events: list[tuple[float, str]] = field(repr=False)
@@ -93,17 +112,129 @@ class EngagementResult:
 
     def summary(self) -> dict[str, object]:
         return {
-            "outcome": self.outcome,
+            "outcome": self.outcome.value,
             "end_s": round(self.end_s, 1),
             "time_to_occupy_s": None if self.time_to_occupy_s is None
             else round(self.time_to_occupy_s, 1),
+            "kill_t_s": None if self.kill_t_s is None else round(self.kill_t_s, 2),
             "releases": len(self.releases),
             "hits": sum(r.hit for r in self.releases),
-            "losses": [(loss.sysid, loss.cause) for loss in self.losses],
-            "min_separation_m": round(self.min_separation_m),
+            "losses": [(loss.sysid, loss.cause.value) for loss in self.losses],
+            "min_separation_m": round(self.min_separation_m)
+            if math.isfinite(self.min_separation_m) else None,
             "max_exposure_s": round(self.max_exposure_s, 1),
             "total_exposure_s": round(sum(self.exposure_total_s.values()), 1),
         }
+
+
+def fly_setpoint(scene: Scene, i: int, sp: Setpoint) -> None:
+    """Fly a planner setpoint on vehicle ``i`` as the PX4 autopilot flies the
+    SET_POSITION_TARGET_GLOBAL_INT the ground station sends for it (lead point + velocity
+    along the course; a bare position for a loiter)."""
+    v_ne = None if sp.loiter else (sp.speed_mps * math.sin(sp.course_rad),
+                                   sp.speed_mps * math.cos(sp.course_rad))
+    scene.state.command_target(i, xy_m=sp.lead_xy_m, v_ne_mps=v_ne, alt_m=sp.alt_m,
+                               loiter=sp.loiter, radius_m=PX4_LOITER_RADIUS_M)
+
+
+class _View:
+    """What the ground station would know: telemetry samples of the vehicles and the
+    target's track from ADS-B reports, both in mission time."""
+
+    def __init__(self, scene: Scene, track_timeout_s: float) -> None:
+        mission = scene.mission
+        self.scene = scene
+        self.tracks = TrackTable(coast_s=2.0, drop_s=max(10.0, track_timeout_s))
+        self.track_id = mission.enemy.icao_address & 0xFFFFFF
+        self.surveillance_m = mission.sim.surveillance_range_m
+        self.telemetry_dt_s = 1.0 / mission.sim.telemetry_rate_hz
+        self.adsb_dt_s = 1.0 / ADSB_RATE_HZ
+        self.next_telemetry_s = 0.0
+        self.next_adsb_s = 0.0
+        self.rows: list[list[float]] = []
+        self.alive: list[bool] = []
+        self.last_track: TrackState | None = None
+        self.destroyed = False
+        self.sample()
+
+    def sample(self) -> None:
+        """Take what the vehicles report at the scene's current time, if due."""
+        sc = self.scene
+        t = sc.t_s
+        if t + _EPS_S >= self.next_telemetry_s:
+            s = sc.state
+            self.rows = np.stack([s.x_m, s.y_m, s.alt_m, s.theta_rad, s.v_mps], -1).tolist()
+            self.alive = s.alive.tolist()
+            self.next_telemetry_s = max(self.next_telemetry_s + self.telemetry_dt_s, t)
+        if t + _EPS_S >= self.next_adsb_s:
+            self.next_adsb_s = max(self.next_adsb_s + self.adsb_dt_s, t)
+            tg, s = sc.target, sc.state
+            if not tg.alive or not bool(s.alive.any()):
+                return
+            live = s.alive
+            d = np.hypot(s.x_m[live] - tg.x_m, s.y_m[live] - tg.y_m)
+            if float(d.min()) > self.surveillance_m:
+                return
+            o = sc.mission.origin
+            lat, lon, _ = planning_to_geodetic(tg.x_m, tg.y_m, tg.alt_m, o.lat_deg, o.lon_deg,
+                                               o.alt_m)
+            self.tracks.update(Track(self.track_id, tg.x_m, tg.y_m, tg.alt_m, tg.theta_rad,
+                                     tg.v_mps, float(lat), float(lon), tg.name, "adsb"), t)
+
+    def vehicles(self) -> list[VehicleState]:
+        sc = self.scene
+        missiles = sc.referee.missiles.tolist()
+        return [VehicleState(sid, r[0], r[1], r[2], r[3], r[4], armed=True,
+                             airborne=True, link_ok=up, missiles_left=int(k))
+                for sid, r, up, k in zip(sc.sysids, self.rows, self.alive, missiles,
+                                         strict=True)]
+
+    def target_destroyed(self) -> None:
+        """The referee's kill reached the ground station: stop tracking, report destroyed."""
+        self.destroyed = True
+        self.tracks.remove(self.track_id)
+
+    def track_states(self, t_s: float) -> list[TrackState]:
+        if self.destroyed:
+            if self.last_track is None:
+                return []
+            return [replace(self.last_track, age_s=0.0, destroyed=True)]
+        out = [TrackState(e.track.track_id, e.track.x_m, e.track.y_m, e.track.alt_m,
+                          e.track.theta_rad, e.track.v_mps, e.age_s)
+               for e in self.tracks.estimates(t_s)]
+        own = next((tr for tr in out if tr.track_id == self.track_id), None)
+        if own is not None:
+            self.last_track = own
+        return out
+
+
+class _Traces:
+    """Per-cycle values for plots and tests."""
+
+    def __init__(self, ids: list[int]) -> None:
+        self.ids = ids
+        self.t: list[float] = []
+        self.values: dict[str, dict[int, list[float]]] = {
+            k: {s: [] for s in ids} for k in ("P", "P_best", "D", "m", "x", "y")}
+        self.leader: list[float] = []
+        self.target: list[tuple[float, float]] = []
+
+    def add(self, decision: Decision, scene: Scene) -> None:
+        self.t.append(decision.t_s)
+        by_id = {u.sysid: u for u in decision.uavs}
+        s, v = scene.state, self.values
+        xs, ys, alive = s.x_m.tolist(), s.y_m.tolist(), s.alive.tolist()
+        nan = math.nan
+        for i, sid in enumerate(self.ids):
+            u = by_id.get(sid)
+            v["P"][sid].append(u.P if u else nan)
+            v["P_best"][sid].append(u.best_P if u else nan)
+            v["D"][sid].append(u.distance_m if u else nan)
+            v["m"][sid].append(u.m if u else nan)
+            v["x"][sid].append(xs[i] if alive[i] else nan)
+            v["y"][sid].append(ys[i] if alive[i] else nan)
+        self.leader.append(float(decision.leader_sysid or 0))
+        self.target.append((scene.target.x_m, scene.target.y_m))
 
 
 def run_engagement(
@@ -112,228 +243,119 @@ def run_engagement(
     *,
     duration_s: float | None = None,
     failures: Mapping[int, float] | None = None,
-    substeps: int = 1,
-    escape_margin_m: float = 10_000.0,
     on_step: Callable[[float, Planner], None] | None = None,
 ) -> EngagementResult:
     """Fly ``mission`` with :class:`Planner` in the loop until an outcome; see the module doc.
 
-    ``seed`` drives the judge's kill draws (default: the mission's ``[sim] seed``);
-    ``failures`` maps sysid -> time of a permanent vehicle failure (added to the mission's);
-    ``on_step(t_s, planner)`` is called before each cycle (tests use it to pause or abort).
+    ``seed`` seeds the scene as the bundled fleet does (default: the mission's ``[sim]
+    seed``); ``failures`` maps sysid -> time of a permanent vehicle failure (added to the
+    mission's faults); ``on_step(t_s, planner)`` is called before each cycle (tests use it
+    to pause or abort).
     """
-    seed = mission.sim.seed if seed is None else seed
-    rng = np.random.default_rng(seed)
+    if any(u.start != "airborne" for u in mission.uavs):
+        raise ValueError("the in-process runner flies airborne starts only; "
+                         "fly ground starts with `occupy run`")
+    extra = [make_fault("vehicle_failure", sid, t) for sid, t in (failures or {}).items()]
+    scene = Scene(mission, seed=seed, faults=extra)
     planner = Planner(mission)
-    p, af, ours, enemy = mission.planner, mission.airframe, mission.ours, mission.enemy
-    dt = 1.0 / p.rate_hz
-    sub_dt = dt / substeps
+    view = _View(scene, mission.planner.track_timeout_s)
+    truth = scene.truth
+    ids = scene.sysids
+    index = scene.index_by_sysid
+    plan_dt = 1.0 / mission.planner.rate_hz
     duration = mission.duration_s if duration_s is None else duration_s
-    fail_at = {f.sysid: f.start_s for f in mission.faults if f.kind == "vehicle_failure"}
-    fail_at.update(failures or {})
+    ours = mission.ours
+    v_top = mission.airframe.v_max_mps
+    surveillance = mission.sim.surveillance_range_m
 
-    ids = [u.sysid for u in mission.uavs]
-    n = len(ids)
-    state = mission.fleet_array()[:, :4].copy()  # x, y, theta, v
-    alt = mission.fleet_array()[:, 4].copy()
-    alive = np.ones(n, bool)
-    missiles = np.full(n, ours.missiles, int)
-    target = mission.target_array()[:4].copy()
-    target_alt = float(enemy.alt_m)
-    enemy_missiles = enemy.side.missiles
-    enemy_last_fire = -math.inf
-    exposure = np.zeros(n)
-    exposure_max = np.zeros(n)
-    exposure_total = np.zeros(n)
-
-    releases: list[ReleaseRecord] = []
-    losses: list[Loss] = []
-    events: list[tuple[float, str]] = []
     phase_times: dict[str, float] = {}
-    t_trace: list[float] = []
-    traces: dict[str, dict[int, list[float]]] = {k: {s: [] for s in ids}
-                                                 for k in ("P", "P_best", "D", "m", "x", "y")}
-    leader_trace: list[float] = []
-    target_trace: list[tuple[float, float]] = []
-    min_sep = math.inf
-    time_to_occupy: float | None = None
-    outcome = "timeout"
+    events: list[tuple[float, str]] = []
+    releases: list[ReleaseRecord] = []
+    traces = _Traces(ids)
+    outcome: Outcome | None = None
     t = 0.0
-    steps = round(duration / dt)
-
-    for step in range(steps + 1):
-        t = step * dt
-        for i, sid in enumerate(ids):
-            if alive[i] and sid in fail_at and t >= fail_at[sid]:
-                alive[i] = False
-                losses.append(Loss(sid, t, "failure"))
-        if not alive.any():
-            outcome = "fleet_lost"
-            break
+    k = 0
+    while outcome is None:
+        t = k * plan_dt
         if on_step is not None:
             on_step(t, planner)
-
-        vehicles = [
-            VehicleState(sid, float(state[i, 0]), float(state[i, 1]), float(alt[i]),
-                         float(state[i, 2]), float(state[i, 3]), missiles_left=int(missiles[i]))
-            for i, sid in enumerate(ids) if alive[i]
-        ]
-        track = TrackState(1, float(target[0]), float(target[1]), target_alt, float(target[2]),
-                           float(target[3]))
-        decision = planner.plan(vehicles, [track], t)
+        vehicles = view.vehicles()
+        tracks = view.track_states(t)
+        decision = planner.plan(vehicles, tracks, t)
         events.extend((t, e) for e in decision.events)
         phase_times.setdefault(decision.phase.value, t)
-        if decision.phase is Phase.ABORT:
-            outcome = "aborted"
-            break
+        traces.add(decision, scene)
+        _score_cycle(truth, decision, vehicles, tracks, ours.missile_range_m)
 
-        # Judge the releases.
-        destroyed = False
         for rel in decision.releases:
-            i = ids.index(rel.sysid)
-            if not alive[i] or missiles[i] <= 0:
-                continue
-            missiles[i] -= 1
-            d = target[:2] - state[i, :2]
-            rng_m = float(np.hypot(*d))
-            boresight = abs(float(wrap_pi(math.atan2(d[1], d[0]) - state[i, 2])))
-            in_envelope = (rng_m <= ours.missile_range_m
-                           and boresight <= ours.missile_off_boresight_rad)
-            hit = bool(in_envelope and rng.random() < ours.kill_probability)
+            i = index[rel.sysid]
+            j = scene.release(i)
+            if j.kind not in FIRED:
+                continue  # refused: no missile left the rail
+            hit = j.kind is Judgement.TARGET_DESTROYED
             releases.append(ReleaseRecord(rel.sysid, t, rel.range_m, rel.P, rel.m, hit))
-            destroyed = destroyed or hit
+            if hit:
+                view.target_destroyed()
 
-        _record(decision, ids, alive, state, target, t, t_trace, traces, leader_trace,
-                target_trace)
-        if time_to_occupy is None:
-            time_to_occupy = _occupied_at(decision, ours.missile_range_m, mission, t)
-        live_xy = state[alive, :2]
-        if len(live_xy) > 1:
-            d = np.hypot(live_xy[:, None, 0] - live_xy[None, :, 0],
-                         live_xy[:, None, 1] - live_xy[None, :, 1])
-            min_sep = min(min_sep, float(d[np.triu_indices(len(live_xy), 1)].min()))
-        if destroyed:
-            outcome = "target_destroyed"
-            break
-        if step == steps:
-            break
-
-        # Physics.
-        commands = {s.sysid: s for s in decision.setpoints}
-        for _ in range(substeps):
-            u_max = max_turn_rate(state[:, 3], af.bank_max_rad)
-            speed = state[:, 3].copy()
-            alt_cmd = alt.copy()
-            turn = np.zeros(n)  # no setpoint: hold course and speed
-            for i, sid in enumerate(ids):
-                sp = commands.get(sid)
-                if sp is None or not alive[i]:
-                    continue
-                speed[i], alt_cmd[i] = sp.speed_mps, sp.alt_m
-                if sp.loiter:
-                    turn[i] = state[i, 3] / max(sp.loiter_radius_m, 1.0)
-                else:
-                    turn[i] = float(wrap_pi(sp.course_rad - state[i, 2])) / p.course_lead_s
-            new = unicycle_step(state, speed, turn, sub_dt, af.v_min_mps, af.v_max_mps,
-                                af.accel_max_mps2, u_max)
-            state = np.where(alive[:, None], new, state)
-            climb = np.clip((alt_cmd - alt) / _ALT_TIME_CONSTANT_S, -af.climb_rate_max_mps,
-                            af.climb_rate_max_mps)
-            alt = alt + climb * sub_dt
-            target = _target_step(target, mission, sub_dt)
-
-        # The enemy: lock after lock_time_s of continuous track, fire within missile range.
-        d_t = np.hypot(state[:, 0] - target[0], state[:, 1] - target[1])
-        m = radar_sector(state[:, :2], target[:2], target[2], enemy.radar_width_rad)
-        tracked = alive & (m != 0.0) & (d_t <= enemy.side.radar_range_m)
-        exposure = np.where(tracked, exposure + dt, 0.0)
-        exposure_max = np.maximum(exposure_max, exposure)
-        exposure_total += np.where(tracked, dt, 0.0)
-        locked = tracked & (exposure >= enemy.lock_time_s) & (d_t <= enemy.side.missile_range_m)
-        if (locked.any() and enemy_missiles > 0
-                and t - enemy_last_fire >= p.release_interval_s):
-            i = int(np.argmin(np.where(locked, d_t, np.inf)))
-            enemy_missiles -= 1
-            enemy_last_fire = t
-            if rng.random() < enemy.side.kill_probability:
-                alive[i] = False
-                losses.append(Loss(ids[i], t, "enemy missile"))
-        if not alive.any():
-            outcome = "fleet_lost"
-            break
-        if alive.any() and (missiles[alive] <= 0).all():
-            outcome = "missiles_spent"
-            break
-        if enemy.motion == "straight" and _escaped(state[alive], target, escape_margin_m):
-            outcome = "target_escaped"
+        s = scene.state
+        alive = s.alive
+        tg = scene.target
+        outcome = decide_outcome(ExitState(
+            t_s=t, duration_s=duration, aborted=decision.phase is Phase.ABORT,
+            kill_t_s=truth.kill_t_s, uavs=len(ids), lost=len(ids) - int(alive.sum()),
+            missiles_left=int(scene.referee.missiles[alive].sum()),
+            escaped=tg.alive and escaped(np.stack([s.x_m[alive], s.y_m[alive]], -1),
+                                         (tg.x_m, tg.y_m, tg.theta_rad, tg.v_mps), v_top,
+                                         surveillance, tg.motion)))
+        if outcome is not None:
             break
 
+        for sp in decision.setpoints:
+            i = index[sp.sysid]
+            if scene.state.alive[i]:
+                fly_setpoint(scene, i, sp)
+        k += 1
+        t_next = k * plan_dt
+        while scene.t_s + scene.dt_s * 0.5 <= t_next:
+            scene.step()
+            view.sample()
+
+    x = traces.values
     return EngagementResult(
-        outcome=outcome, end_s=t, seed=seed, time_to_occupy_s=time_to_occupy,
-        phase_times_s=phase_times, releases=releases, losses=losses,
-        min_separation_m=min_sep,
-        exposure_max_s={sid: float(exposure_max[i]) for i, sid in enumerate(ids)},
-        exposure_total_s={sid: float(exposure_total[i]) for i, sid in enumerate(ids)},
-        leader_sysids=sorted({int(x) for x in leader_trace if x > 0}),
-        t_s=np.array(t_trace),
-        P={s: np.array(v) for s, v in traces["P"].items()},
-        P_best={s: np.array(v) for s, v in traces["P_best"].items()},
-        distance_m={s: np.array(v) for s, v in traces["D"].items()},
-        m={s: np.array(v) for s, v in traces["m"].items()},
-        leader=np.array(leader_trace),
-        xy_m={s: np.stack([np.array(traces["x"][s]), np.array(traces["y"][s])], -1)
-              for s in ids},
-        target_xy_m=np.array(target_trace).reshape(-1, 2),
+        outcome=outcome, end_s=t, seed=scene.seed, time_to_occupy_s=truth.time_to_occupy_s,
+        kill_t_s=truth.kill_t_s, phase_times_s=phase_times, releases=releases,
+        losses=[Loss(loss.sysid, loss.t_s, loss.cause) for loss in truth.losses],
+        min_separation_m=truth.min_separation_m,
+        exposure_max_s=truth.max_stretch_by_sysid(), exposure_total_s=truth.exposure_by_sysid(),
+        leader_sysids=sorted({int(v) for v in traces.leader if v > 0}),
+        truth=truth.as_dict(),
+        t_s=np.array(traces.t),
+        P={s: np.array(v) for s, v in x["P"].items()},
+        P_best={s: np.array(v) for s, v in x["P_best"].items()},
+        distance_m={s: np.array(v) for s, v in x["D"].items()},
+        m={s: np.array(v) for s, v in x["m"].items()},
+        leader=np.array(traces.leader),
+        xy_m={s: np.stack([np.array(x["x"][s]), np.array(x["y"][s])], -1) for s in ids},
+        target_xy_m=np.array(traces.target).reshape(-1, 2),
         events=events,
     )
 
 
-def _target_step(target: FloatArray, mission: Mission, dt: float) -> FloatArray:
-    e = mission.enemy
-    x, y, theta, v = target
-    if e.motion == "turn":
-        theta = theta + e.turn_rate_radps * dt
-    elif e.motion != "straight":
-        raise ValueError(f"the in-process runner models straight and turn targets, "
-                         f"not {e.motion!r}")
-    return np.array([x + dt * v * math.cos(target[2]), y + dt * v * math.sin(target[2]),
-                     theta, v])
-
-
-def _record(decision: Decision, ids: list[int], alive: np.ndarray, state: FloatArray,
-            target: FloatArray, t: float, t_trace: list[float],
-            traces: dict[str, dict[int, list[float]]], leader_trace: list[float],
-            target_trace: list[tuple[float, float]]) -> None:
-    t_trace.append(t)
-    by_id = {u.sysid: u for u in decision.uavs}
-    for i, sid in enumerate(ids):
-        u = by_id.get(sid)
-        traces["P"][sid].append(u.P if u else math.nan)
-        traces["P_best"][sid].append(u.best_P if u else math.nan)
-        traces["D"][sid].append(u.distance_m if u else math.nan)
-        traces["m"][sid].append(u.m if u else math.nan)
-        traces["x"][sid].append(float(state[i, 0]) if alive[i] else math.nan)
-        traces["y"][sid].append(float(state[i, 1]) if alive[i] else math.nan)
-    leader_trace.append(float(decision.leader_sysid or 0))
-    target_trace.append((float(target[0]), float(target[1])))
-
-
-def _occupied_at(decision: Decision, missile_range_m: float, mission: Mission,
-                 t: float) -> float | None:
-    """The first time any UAV holds an occupied position: in range, outside the sector,
-    ``P >= P_release``."""
-    for u in decision.uavs:
-        p_now = u.P
-        if u.distance_m <= missile_range_m and u.m == 0.0 and p_now >= mission.planner.p_release:
-            return t
-    return None
-
-
-def _escaped(live_state: FloatArray, target: FloatArray, margin_m: float) -> bool:
-    """A straight target faster than every live UAV, and every UAV more than ``margin_m``
-    behind its beam: it can never be caught again."""
-    if len(live_state) == 0 or target[3] <= float(live_state[:, 3].max()):
-        return False
-    d = live_state[:, :2] - target[:2]
-    along = d[:, 0] * math.cos(target[2]) + d[:, 1] * math.sin(target[2])
-    return bool((along < -margin_m).all())
+def _score_cycle(truth: RunScore, decision: Decision, vehicles: list[VehicleState],
+                 tracks: list[TrackState], missile_range_m: float) -> None:
+    """``time_to_occupy_s``: the planner's per-UAV values and the geometry it saw."""
+    if truth.time_to_occupy_s is not None or not decision.uavs:
+        return
+    track = next((tr for tr in tracks if tr.track_id == decision.track_id), None)
+    if track is None or track.destroyed:
+        return
+    by_id = {v.sysid: v for v in vehicles}
+    us = [u for u in decision.uavs if u.distance_m <= missile_range_m and u.sysid in by_id]
+    if not us:
+        return  # the cheap test first: nobody in missile range
+    vs = [by_id[u.sysid] for u in us]
+    off = off_boresight_rad(np.array([[v.x_m, v.y_m] for v in vs]),
+                            np.array([v.theta_rad for v in vs]),
+                            np.array([track.x_m, track.y_m]))
+    truth.cycle(decision.t_s, np.array([u.distance_m for u in us]),
+                np.array([u.m for u in us]), off, np.array([u.P for u in us]))

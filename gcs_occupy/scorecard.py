@@ -43,6 +43,8 @@ EGRESS_S = 5.0
 ESCAPE_MARGIN_M = 10_000.0
 """A faster target is out of reach once every live UAV is this far behind its beam."""
 
+_SMALL_FLEET = 6
+
 FIRED: frozenset[Judgement] = frozenset({
     Judgement.TARGET_DESTROYED, Judgement.RELEASE_MISSED, Judgement.RELEASE_OUT_OF_RANGE,
     Judgement.RELEASE_OFF_BORESIGHT,
@@ -91,20 +93,38 @@ def exposed(xyz_m: FloatArray, alive: BoolArray, target: Sequence[float], radar_
 def min_separation_m(xyz_m: FloatArray, alive: BoolArray) -> float:
     """Smallest 3-D distance between two live UAVs (inf with fewer than two)."""
     p = xyz_m[alive]
-    if p.shape[0] < 2:
+    n = p.shape[0]
+    if n < 2:
         return math.inf
+    if n <= _SMALL_FLEET:  # a few pairs: plain floats beat numpy's per-call cost
+        rows = p.tolist()
+        best = math.inf
+        for a in range(n - 1):
+            ax, ay, az = rows[a]
+            for bx, by, bz in rows[a + 1:]:
+                d2 = (ax - bx) * (ax - bx) + (ay - by) * (ay - by) + (az - bz) * (az - bz)
+                if d2 < best:
+                    best = d2
+        return math.sqrt(best)
     d = p[:, None, :] - p[None, :, :]
-    dist = np.sqrt((d * d).sum(-1))
-    return float(dist[np.triu_indices(p.shape[0], 1)].min())
+    d2 = (d * d).sum(-1)
+    np.fill_diagonal(d2, np.inf)
+    return float(np.sqrt(d2.min()))
+
+
+OUTRUNS: frozenset[str] = frozenset({"straight", "weave"})
+"""Target motions that keep their mean course: a faster one behind which the fleet has fallen
+never comes back (a turning or pursuing target does)."""
 
 
 def escaped(xy_m: FloatArray, target: Sequence[float], v_top_mps: float,
-            surveillance_range_m: float, margin_m: float = ESCAPE_MARGIN_M) -> bool:
+            surveillance_range_m: float, motion: str = "straight",
+            margin_m: float = ESCAPE_MARGIN_M) -> bool:
     """The target is out of reach of every live UAV (``xy_m`` (n, 2) are the live ones).
 
-    Beyond surveillance range of all of them, or faster than our top speed with every UAV
-    more than ``margin_m`` behind its beam and the range opening.
-    ``target`` ``(x_m, y_m, theta_rad, v_mps)``.
+    Beyond surveillance range of all of them; or, for a target whose ``motion`` is in
+    :data:`OUTRUNS`, faster than our top speed with every UAV more than ``margin_m`` behind
+    its beam (so the range only opens). ``target`` ``(x_m, y_m, theta_rad, v_mps)``.
     """
     if xy_m.shape[0] == 0:
         return False
@@ -112,7 +132,7 @@ def escaped(xy_m: FloatArray, target: Sequence[float], v_top_mps: float,
     dx, dy = xy_m[:, 0] - tx, xy_m[:, 1] - ty
     if bool((np.hypot(dx, dy) > surveillance_range_m).all()):
         return True
-    if tv <= v_top_mps:
+    if tv <= v_top_mps or motion not in OUTRUNS:
         return False
     # Behind the beam and opening: the target's velocity points away from every UAV.
     along = dx * math.cos(tth) + dy * math.sin(tth)

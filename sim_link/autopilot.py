@@ -881,24 +881,15 @@ class Autopilot:
         if kind == PX4_IDLE:
             self.hold_position()
             return
-        pos = not mask & MASK_X
-        vel = not mask & MASK_VX
+        alt: float | None = None
         if not mask & MASK_Z:
-            s.command_alt(i, f.alt_m)
+            alt = f.alt_m
         elif not mask & MASK_VZ:
-            s.command_alt(i, float(s.alt_m[i]) - f.vd_mps * ph.ALT_TAU_S)
-        speed = math.hypot(f.vn_mps, f.ve_mps)
-        course = math.atan2(f.vn_mps, f.ve_mps)
-        if pos and vel and speed > 0.1 and kind != PX4_LOITER:
-            s.command_carrot(i, f.x_m, f.y_m, course, max(self.loiter_radius_m(), 1.0))
-            s.command_speed(i, speed)
-        elif pos:
-            s.command_point(i, f.x_m, f.y_m, self.loiter_radius_m(), self.loiter_direction())
-            if vel and speed > 0.1:
-                s.command_speed(i, speed)
-        elif vel and speed > 0.1:
-            s.command_course(i, course)
-            s.command_speed(i, speed)
+            alt = float(s.alt_m[i]) - f.vd_mps * ph.ALT_TAU_S
+        s.command_target(i, xy_m=None if mask & MASK_X else (f.x_m, f.y_m),
+                         v_ne_mps=None if mask & MASK_VX else (f.vn_mps, f.ve_mps), alt_m=alt,
+                         loiter=kind == PX4_LOITER, radius_m=self.loiter_radius_m(),
+                         direction=self.loiter_direction())
         self.flown = f
 
     def on_set_position_target_local_ned(self, msg: Any) -> None:
@@ -1015,7 +1006,7 @@ class Px4Autopilot(Autopilot):
             Param("COM_OBL_RC_ACT", 5.0, INT32, 0, 7),
             Param("MIS_TAKEOFF_ALT", 100.0, REAL32, 0.0, 10000.0),
             Param("RTL_RETURN_ALT", 60.0, REAL32, 0.0, 10000.0),
-            Param("NAV_LOITER_RAD", 80.0, REAL32, 25.0, 100000.0),
+            Param("NAV_LOITER_RAD", ph.PX4_LOITER_RADIUS_M, REAL32, 25.0, 100000.0),
             Param("FW_AIRSPD_MIN", af.v_min_mps, REAL32, 0.5, 2000.0),
             Param("FW_AIRSPD_MAX", af.v_max_mps, REAL32, 0.5, 2000.0),
             Param("FW_AIRSPD_TRIM", self.uav.speed_mps, REAL32, 0.5, 2000.0),

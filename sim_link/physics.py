@@ -52,6 +52,11 @@ TURN_RADIUS_MARGIN = 1.1
 ARRIVE_S = 2.0
 """A position target is reached within this many seconds of flight; until then the vehicle
 heads straight at it (as ArduPlane and PX4 navigate to a point), after it loiters."""
+PX4_LOITER_RADIUS_M = 80.0
+"""PX4's NAV_LOITER_RAD default: the loiter radius and carrot capture distance of a PX4
+position target."""
+MIN_TARGET_SPEED_MPS = 0.1
+"""A velocity target slower than this carries no course (and no speed)."""
 
 FloatArray = np.ndarray
 
@@ -184,6 +189,37 @@ class FleetState:
 
     def command_alt(self, i: int, alt_m: float) -> None:
         self.cmd_alt_m[i] = max(alt_m, float(self.ground_alt_m[i]))
+
+    def command_target(self, i: int, *, xy_m: tuple[float, float] | None = None,
+                       v_ne_mps: tuple[float, float] | None = None, alt_m: float | None = None,
+                       loiter: bool = False, radius_m: float = 0.0,
+                       direction: float = 1.0) -> None:
+        """Fly a position and/or velocity target as a PX4 fixed-wing does.
+
+        The one reading of a SET_POSITION_TARGET: the PX4 autopilot emulation calls it for
+        each setpoint message, the in-process runner for each planner setpoint.
+        ``xy_m`` a position, ``v_ne_mps`` a velocity ``(north, east)``, ``alt_m`` an altitude
+        (each None when not given). Position + velocity: head for the point and, once within
+        ``radius_m`` (at least 1 m) of it, fly the velocity's course at its speed (a lead point
+        and a course: CARROT). Position alone, or ``loiter``: go there and loiter at
+        ``radius_m`` in ``direction`` (at the velocity's speed when one is given). Velocity
+        alone: hold its course at its speed.
+        """
+        if alt_m is not None:
+            self.command_alt(i, alt_m)
+        vn, ve = v_ne_mps if v_ne_mps is not None else (0.0, 0.0)
+        speed = math.hypot(vn, ve)
+        moving = v_ne_mps is not None and speed > MIN_TARGET_SPEED_MPS
+        if xy_m is not None and moving and not loiter:
+            self.command_carrot(i, xy_m[0], xy_m[1], math.atan2(vn, ve), max(radius_m, 1.0))
+            self.command_speed(i, speed)
+        elif xy_m is not None:
+            self.command_point(i, xy_m[0], xy_m[1], radius_m, direction)
+            if moving:
+                self.command_speed(i, speed)
+        elif moving:
+            self.command_course(i, math.atan2(vn, ve))
+            self.command_speed(i, speed)
 
     def hold_here(self, i: int, radius_m: float = 0.0, direction: float = 1.0) -> None:
         """Loiter around the current position at the current altitude."""

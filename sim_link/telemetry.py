@@ -77,6 +77,11 @@ DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
 DATA_STREAM_GROUPS[0] = tuple(dict.fromkeys(m for g in DATA_STREAM_GROUPS.values() for m in g))
 
 
+ADSB_RATE_HZ = 2.0
+"""How often each vehicle forwards the target as ADSB_VEHICLE (the in-process runner feeds
+its track table at the same rate)."""
+
+
 def default_rates_hz(telemetry_rate_hz: float) -> dict[str, float]:
     """Default stream rates; position and attitude at the mission's telemetry rate."""
     return {
@@ -85,7 +90,7 @@ def default_rates_hz(telemetry_rate_hz: float) -> dict[str, float]:
         "GLOBAL_POSITION_INT": telemetry_rate_hz, "VFR_HUD": 2.0,
         "POSITION_TARGET_LOCAL_NED": 2.0, "POSITION_TARGET_GLOBAL_INT": 2.0,
         "ALTITUDE": 1.0, "BATTERY_STATUS": 0.5, "HOME_POSITION": 0.2,
-        "EXTENDED_SYS_STATE": 1.0, "ADSB_VEHICLE": 2.0, "MISSION_CURRENT": 0.5,
+        "EXTENDED_SYS_STATE": 1.0, "ADSB_VEHICLE": ADSB_RATE_HZ, "MISSION_CURRENT": 0.5,
     }
 
 

@@ -1,8 +1,8 @@
-"""The planner in the in-process closed loop: the paper mission's acceptance (issue #4).
+"""The planner in the in-process closed loop on the bundled fleet's scene (issues #4, #11).
 
-Kill draws use the mission's kill probability (0.8) with a seeded RNG. The seed only
-decides whether a release *hits*; guidance, exposure and separation do not depend on it.
-With the mission's seed (1) the leader's first missile hits.
+The runner flies :class:`sim_link.scene.Scene`: the fleet's physics, target motions and
+referee. Kill draws use the mission's kill probability (0.8) with the scene's seeded RNG;
+with the mission's seed (1) the leader's first missile hits.
 """
 
 from __future__ import annotations
@@ -15,9 +15,13 @@ import pytest
 from gcs_occupy.engagement import EngagementResult, run_engagement
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.planner import Planner
+from gcs_occupy.protocol import LossCause, Outcome
+from gcs_occupy.scorecard import EGRESS_S
+from sim_link.testing import mission_variant
 
 MISSION_PATH = Path(__file__).resolve().parents[1] / "missions" / "paper_6_3.toml"
-HONEST = {"target_destroyed", "target_escaped", "missiles_spent", "timeout"}
+HONEST = {Outcome.TARGET_DESTROYED, Outcome.TARGET_ESCAPED, Outcome.MISSILES_SPENT,
+          Outcome.TIMEOUT}
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +44,7 @@ def leader_distance(result: EngagementResult) -> np.ndarray:
 
 def assert_safe(result: EngagementResult, mission: Mission) -> None:
     """The acceptance properties that must hold whatever the kill draws."""
-    assert not [loss for loss in result.losses if loss.cause == "enemy missile"]
+    assert not [loss for loss in result.losses if loss.cause is LossCause.SHOT_DOWN]
     assert result.min_separation_m >= mission.planner.safe_distance_m
     assert result.max_exposure_s < mission.enemy.lock_time_s
     for rel in result.releases:
@@ -50,9 +54,16 @@ def assert_safe(result: EngagementResult, mission: Mission) -> None:
 
 
 def test_paper_mission_ends_target_destroyed_with_no_uav_lost(paper, mission):
-    assert paper.outcome == "target_destroyed", paper.summary()
+    assert paper.outcome is Outcome.TARGET_DESTROYED, paper.summary()
     assert paper.losses == []
     assert paper.releases and paper.releases[-1].hit
+    # The run ends EGRESS_S after the kill, as occupy run does; the truth agrees.
+    assert paper.kill_t_s == pytest.approx(paper.releases[-1].t_s)
+    assert paper.end_s == pytest.approx(paper.kill_t_s + EGRESS_S)
+    assert paper.truth["releases"] == [{"sysid": r.sysid, "t_s": round(r.t_s, 2),
+                                        "range_m": paper.truth["releases"][0]["range_m"],
+                                        "hit": r.hit} for r in paper.releases]
+    assert paper.truth["releases"][0]["range_m"] <= mission.ours.missile_range_m
     assert paper.phase_times_s["TRACK"] < paper.phase_times_s["OCCUPY"] < paper.phase_times_s[
         "ATTACK"]
     assert paper.time_to_occupy_s is not None and paper.time_to_occupy_s <= paper.end_s
@@ -89,10 +100,13 @@ def test_same_seed_same_run(paper, mission):
 def test_one_uav_failed_mid_approach_the_others_reform_and_finish_honestly(mission, failed):
     result = run_engagement(mission, failures={failed: 40.0})
     assert result.outcome in HONEST, result.summary()
-    assert [(loss.sysid, loss.cause) for loss in result.losses] == [(failed, "failure")]
+    assert [(loss.sysid, loss.cause) for loss in result.losses] == [(failed, LossCause.FAILURE)]
+    assert 40.0 <= result.losses[0].t_s <= 40.1
     assert_safe(result, mission)
-    after = result.t_s > 40.0
-    # The failed UAV reports nothing after its failure; the others keep being scored.
+    end = result.kill_t_s if result.kill_t_s is not None else result.end_s
+    after = (result.t_s > 40.0) & (result.t_s <= end)
+    # The failed UAV reports nothing after its failure; the others keep being scored (until
+    # the kill: egress has no target to score against).
     assert np.isnan(result.P[failed][after]).all()
     assert all(np.isfinite(result.P[s][after]).all() for s in (1, 2, 3) if s != failed)
     events = [e for _, e in result.events]
@@ -101,7 +115,7 @@ def test_one_uav_failed_mid_approach_the_others_reform_and_finish_honestly(missi
         assert "leader 2->1" in events
         assert set(result.leader[after]) == {1.0}
     # With the mission's seed the two that are left still destroy the target.
-    assert result.outcome == "target_destroyed"
+    assert result.outcome is Outcome.TARGET_DESTROYED
 
 
 def test_abort_from_the_operator_ends_the_run(mission):
@@ -110,7 +124,7 @@ def test_abort_from_the_operator_ends_the_run(mission):
             planner.abort()
 
     result = run_engagement(mission, on_step=abort_at_5)
-    assert result.outcome == "aborted" and result.releases == []
+    assert result.outcome is Outcome.ABORTED and result.releases == []
     assert result.end_s == pytest.approx(5.0)
 
 
@@ -122,7 +136,7 @@ def test_pause_holds_the_fleet_and_resume_continues(mission):
             planner.pause()
 
     result = run_engagement(mission, duration_s=10.0, on_step=pause_between_5_and_8)
-    assert result.outcome == "timeout"
+    assert result.outcome is Outcome.TIMEOUT
     assert "HOLD" in result.phase_times_s
     events = [e for _, e in result.events]
     assert "operator pause" in events and "operator resume" in events
@@ -134,3 +148,26 @@ def test_other_seeds_are_safe_and_honest(mission, seed):
     result = run_engagement(mission, seed=seed)
     assert result.outcome in HONEST
     assert_safe(result, mission)
+
+
+@pytest.mark.parametrize("motion", ["weave", "pursue"])
+def test_weaving_and_pursuing_targets_are_flown_to_an_outcome(motion):
+    m = mission_variant(enemy={"motion": motion, "turn_rate_deg_s": 3.0})
+    result = run_engagement(m)
+    assert result.outcome in HONEST | {Outcome.FLEET_LOST}, result.summary()
+    assert result.end_s < m.duration_s or result.outcome is Outcome.TIMEOUT
+    # The target really moved as scripted: its heading changed along the way.
+    xy = result.target_xy_m
+    course = np.unwrap(np.arctan2(np.diff(xy[:, 1]), np.diff(xy[:, 0])))
+    assert float(np.ptp(course)) > 0.1
+    assert all(np.isfinite(v).any() for v in result.P.values())
+
+
+def test_a_faster_target_gone_past_the_fleet_has_escaped(mission):
+    # Head the target away from the fleet from the start: it is faster than our top speed.
+    e = mission.enemy
+    fled = mission_variant(enemy={"heading_deg": 45.0})
+    result = run_engagement(fled)
+    assert e.speed_mps > mission.airframe.v_max_mps
+    assert result.outcome is Outcome.TARGET_ESCAPED, result.summary()
+    assert result.releases == []

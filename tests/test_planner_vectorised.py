@@ -250,30 +250,34 @@ class _Checked(Planner):
         self.checks["form_up"] += 1
 
 
-# Recorded with the per-UAV code: phase events, releases (t, sysid, range, P), the number of
-# deconflict events, and fsum over every cycle's setpoints of course, speed and lead x + y.
+# Recorded with the per-UAV code checking every cycle (re-recorded when the in-process runner
+# moved onto the bundled fleet's scene, issue 11): phase events, releases (t, sysid, range,
+# P), the number of deconflict events, and fsum over every cycle's setpoints of course, speed
+# and lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
-        cycles=1296, deconflict=3,
+        cycles=1347, deconflict=3,
         events=[(0.0, "phase CONNECT->ARM_TAKEOFF"), (0.0, "phase ARM_TAKEOFF->FORM_UP"),
                 (0.0, "attack side left of the track"),
                 (30.0, "phase FORM_UP->TRACK (form-up timeout)"),
-                (56.2, "phase TRACK->OCCUPY (leader 2 run-in clear)"),
-                (103.0, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 2 on 1 at 2977 m P=0.89")],
-        releases=[(129.5, 2, 2976.803174690933, 0.8909708035274678)],
-        sums=(11198.50754132507, 1663022.4684529342, 66848538.899703614),
-        tasks={"slot": 1124, "track": 1597, "occupy": 1167}),
+                (56.1, "phase TRACK->OCCUPY (leader 2 run-in clear)"),
+                (104.9, "phase OCCUPY->ATTACK (in missile range)"),
+                (129.6, "release 2 on 14729217 at 2972 m P=0.89"),
+                (129.70000000000002, "phase ATTACK->EGRESS (target destroyed)")],
+        releases=[(129.6, 2, 2971.936691848107, 0.8919046302075827)],
+        sums=(11603.322953030964, 1738188.062431904, 69003384.25689267),
+        tasks={"egress": 150, "occupy": 1189, "slot": 1122, "track": 1580}),
     12: dict(
-        cycles=1296, deconflict=24,
+        cycles=1347, deconflict=27,
         events=[(0.0, "phase CONNECT->ARM_TAKEOFF"), (0.0, "phase ARM_TAKEOFF->FORM_UP"),
                 (0.0, "attack side right of the track"), (0.0, "phase FORM_UP->TRACK (formed up)"),
-                (56.2, "phase TRACK->OCCUPY (leader 1 run-in clear)"),
-                (98.5, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 1 on 1 at 2980 m P=0.89")],
-        releases=[(129.5, 1, 2980.2374231077256, 0.8906230956640787)],
-        sums=(45040.417477413466, 6790476.261432198, 224162225.28072935),
-        tasks={"track": 3936, "slot": 6182, "occupy": 5414, "escape": 20}),
+                (56.1, "phase TRACK->OCCUPY (leader 1 run-in clear)"),
+                (99.80000000000001, "phase OCCUPY->ATTACK (in missile range)"),
+                (129.6, "release 1 on 14729217 at 2968 m P=0.89"),
+                (129.70000000000002, "phase ATTACK->EGRESS (target destroyed)")],
+        releases=[(129.6, 1, 2967.900452666797, 0.8923369054696145)],
+        sums=(46460.10241226665, 7091648.943789394, 229979095.35739794),
+        tasks={"egress": 600, "escape": 19, "occupy": 5307, "slot": 6171, "track": 4067}),
 }
 
 
@@ -291,8 +295,9 @@ def test_engagement_decisions_match_the_per_uav_code(n: int, tmp_path: Path,
     (planner,) = planners
     decisions, frozen = planner.decisions, FROZEN[n]
     assert len(decisions) == frozen["cycles"]
-    # Every step was checked, and the runs exercise slots, run-ins and course offsets.
-    assert planner.checks["guidance"] == frozen["cycles"]
+    # Every cycle against the target was checked (the egress after the kill has none), and
+    # the runs exercise slots, run-ins and course offsets.
+    assert planner.checks["guidance"] == sum(1 for d in decisions if d.uavs) > 1200
     assert planner.checks["deconflict"] == planner.checks["guidance"]
     assert planner.checks["form_up"] > 0 and planner.checks["offsets"] > 0
 

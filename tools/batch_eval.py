@@ -1,8 +1,9 @@
 """Batch evaluation of the planner with the in-process engagement runner.
 
 Runs the mission for several seeds and a few variations (vehicle failures, target heading,
-offset and speed) and prints one row per run: outcome, time to occupy, releases/hits,
-losses, minimum separation and sector exposure (max continuous / total).
+offset, speed and motion) on the bundled fleet's scene and prints one row per run: outcome,
+time to occupy, releases/hits, losses, minimum separation and sector exposure (max
+continuous / total), every figure as ``gcs_occupy.scorecard`` defines it.
 
     .venv/bin/python tools/batch_eval.py [missions/paper_6_3.toml] [--seeds 5] [--quick]
 """
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from gcs_occupy.engagement import run_engagement
 from gcs_occupy.mission import Mission, load_mission
+from gcs_occupy.protocol import LossCause, Outcome
 
 DEFAULT_MISSION = Path(__file__).resolve().parents[1] / "missions" / "paper_6_3.toml"
 
@@ -40,6 +42,9 @@ def variations(mission: Mission, quick: bool) -> Iterator[tuple[str, Mission, di
                    e, x_m=e.x_m + 1000.0 * dx_km)), {})
     yield ("target speed 480 m/s",
            dataclasses.replace(mission, enemy=dataclasses.replace(e, speed_mps=480.0)), {})
+    for motion in ("weave", "pursue"):
+        yield (f"target {motion}s", dataclasses.replace(mission, enemy=dataclasses.replace(
+            e, motion=motion, turn_rate_radps=math.radians(3.0))), {})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             wall = time.perf_counter() - t0
             s = r.summary()
             occupy = "-" if r.time_to_occupy_s is None else f"{r.time_to_occupy_s:.1f}"
-            losses = ",".join(f"{x.sysid}:{'fail' if x.cause == 'failure' else 'shot'}"
+            losses = ",".join(f"{x.sysid}:{'fail' if x.cause is LossCause.FAILURE else 'shot'}"
                               for x in r.losses) or "-"
             sep = "-" if math.isinf(r.min_separation_m) else f"{r.min_separation_m:.0f}"
             print(f"{name:<26} {seed:>4} {r.outcome:<17} {r.end_s:>6.1f} {occupy:>8} "
@@ -71,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r.max_exposure_s:>9.1f} {sum(r.exposure_total_s.values()):>9.1f} "
                   f"{wall:>6.2f}")
             total += 1
-            destroyed += r.outcome == "target_destroyed"
+            destroyed += r.outcome is Outcome.TARGET_DESTROYED
     print(f"\n{destroyed}/{total} runs ended target_destroyed")
     return 0
 
