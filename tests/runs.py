@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -84,15 +85,20 @@ def wait_for_cpu(max_load: float = 1.5, max_wait_s: float = 20.0) -> None:
 
 def free_running(extra: Sequence[str]) -> bool:
     """Whether ``occupy run ... EXTRA`` flies free running (its speed then depends on the
-    machine): against vehicles it did not start, with ``--no-lockstep``, or through MAVSDK."""
+    machine): with ``--no-lockstep``, or, unless ``--lockstep`` is given, against vehicles it
+    did not start or through MAVSDK."""
     args = list(extra)
-    return "--connect" in args or "--no-lockstep" in args or any(
+    if "--no-lockstep" in args or "--lockstep" in args:
+        return "--no-lockstep" in args
+    return "--connect" in args or any(
         pair == ("--backend", "mavsdk") for pair in itertools.pairwise(args))
 
 
 def occupy_args(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
                 headless: bool = True) -> list[str]:
-    speed = speedup if isinstance(speedup, str) else f"{speedup:g}"
+    """The command line; ``speedup`` inf (or ``"max"``) is ``--speedup max``."""
+    speed = speedup if isinstance(speedup, str) else (
+        "max" if math.isinf(speedup) else f"{speedup:g}")
     return [sys.executable, "-m", "gcs_occupy", "run", str(mission), "--speedup", speed,
             "--out", str(out), *(["--headless"] if headless else []), *extra]
 
