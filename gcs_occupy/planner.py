@@ -298,6 +298,7 @@ class Planner:
         self._deconflict_last_s: dict[int, float] = {}
         self._released: set[int] = set()  # UAVs that have released on the current target
         self._pending_events: list[str] = []
+        self._relative_Ts: dict[int, FloatArray] = {}
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -787,6 +788,16 @@ class Planner:
         return np.array([r_radar * math.cos(half) + radius + target_v_mps * (math.pi / 2) / u,
                          side * (r_radar * math.sin(half) + radius)])
 
+    def _relative_T(self, n: int) -> FloatArray:
+        """``T`` of ``n`` UAVs against one target (constant for a fleet size)."""
+        t = self._relative_Ts.get(n)
+        if t is None:
+            pr = self.params
+            f_r, f_b = cooperative_indices(pr.ours_capability_E, n, pr.enemy_capability_E, 1,
+                                           pr.count_exponent_x)
+            t = self._relative_Ts[n] = relative_capability(f_r, f_b)
+        return t
+
     def _run_in(self, rel_xy: FloatArray, psi0: FloatArray, v_mps: FloatArray,
                 target_v_mps: float, side: float, prev: FloatArray, sc: FleetScores,
                 need: FloatArray) -> _RunIn:
@@ -840,11 +851,14 @@ class Planner:
         zone_any = in_zone.any(-1)
         first_zone = np.where(zone_any, in_zone.argmax(-1), hit.shape[-1])
         exposed = first_zone <= first
-        take = first[..., None]
-        hx = np.take_along_axis(x, take, -1)[..., 0]
-        hy = np.take_along_axis(y, take, -1)[..., 0]
-        hpsi = np.arctan2(np.take_along_axis(sin_p, take, -1)[..., 0],
-                          np.take_along_axis(cos_p, take, -1)[..., 0])
+        # Only the options with a clear hit are scored (the rest are never chosen): the
+        # indices below run on those alone, one row each.
+        rr, jj = np.nonzero(has_hit & ~exposed)
+        if rr.size == 0:
+            return out
+        kk = first[rr, jj]
+        hx, hy = x[rr, jj, kk], y[rr, jj, kk]
+        hpsi = np.arctan2(sin_p[rr, jj, kk], cos_p[rr, jj, kk])
 
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
@@ -854,31 +868,38 @@ class Planner:
                                pr.situation_weights, 0.0)
         theirs = situation_index(tgt, att, pr.enemy_missile_range_m, pr.enemy_radar_range_m,
                                  pr.enemy_situation_weights, 0.0)
-        f_r, f_b = cooperative_indices(pr.ours_capability_E, n, pr.enemy_capability_E, 1,
-                                       pr.count_exponent_x)
-        w_hit = total_advantage(relative_capability(f_r, f_b), ours.S, pr.b1, pr.b2)
+        w_hit = total_advantage(self._relative_T(n), ours.S, pr.b1, pr.b2)
         # P of the hit point against this cycle's candidates (the same span as sc.P).
         lo = np.minimum(np.nanmin(sc.candidate_W, axis=-1), sc.W)[sel]
         hi = np.maximum(np.nanmax(sc.candidate_W, axis=-1), sc.W)[sel]
         span = np.where(hi > lo, hi - lo, 1.0)
-        p_hit = np.clip((w_hit - lo[:, None]) / span[:, None], 0.0, 1.0)
+        p_hit = np.clip((w_hit - lo[rr]) / span[rr], 0.0, 1.0)
         f_hit = pr.eta1 * w_hit - pr.eta3 * theirs.S
 
-        ok = has_hit & ~exposed & (p_hit >= pr.p_release)
-        keep = np.where(np.isfinite(prev)[:, None],
-                        _HYSTERESIS_PER_RAD * np.abs(wrap_pi(heading[None, :] - prev[:, None])),
-                        0.0)
+        ok = p_hit >= pr.p_release
+        prev_q = prev[rr]
+        keep = np.where(np.isfinite(prev_q),
+                        _HYSTERESIS_PER_RAD * np.abs(wrap_pi(heading[jj] - prev_q)), 0.0)
         # A small preference for earlier hit points: the sooner the occupation, the less
         # time the target has to change its mind (and the shorter the mission).
-        t_hit = _PREDICT_T[first]
-        score = np.where(ok, f_hit - keep - _TIME_WEIGHT_PER_S * t_hit, -np.inf)
+        t_hit = _PREDICT_T[kk]
+        score = np.full(has_hit.shape, -np.inf)
+        score[rr, jj] = np.where(ok, f_hit - keep - _TIME_WEIGHT_PER_S * t_hit, -np.inf)
         best = np.argmax(score, axis=-1)
         rows = np.arange(sel.size)
-        out.ok[sel] = ok[rows, best]
-        out.heading[sel] = heading[best]
-        out.fraction[sel] = _OPT_FRACTION[best]
-        out.hit_xy[sel] = np.stack([hx[rows, best], hy[rows, best]], -1)
-        out.hit_P[sel] = p_hit[rows, best]
+        chosen = np.isfinite(score[rows, best])
+        if not chosen.any():
+            return out
+        # The option each UAV took, as a row of the scored ones.
+        q = np.full(has_hit.shape, -1)
+        q[rr, jj] = np.arange(rr.size)
+        take_q = q[rows, best][chosen]
+        picked = sel[chosen]
+        out.ok[picked] = 1.0
+        out.heading[picked] = heading[best[chosen]]
+        out.fraction[picked] = _OPT_FRACTION[best[chosen]]
+        out.hit_xy[picked] = np.stack([hx[take_q], hy[take_q]], -1)
+        out.hit_P[picked] = p_hit[take_q]
         return out
 
     def _releases(self, live: Sequence[VehicleState], track: TrackState, sc: FleetScores,

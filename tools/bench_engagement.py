@@ -1,0 +1,118 @@
+"""Benchmark: the paper engagement in-process (:func:`gcs_occupy.engagement.run_engagement`).
+
+Prints, measured in this one process (one core):
+
+* the wall time of the whole engagement (best of ``--repeat``; goal: at most 1 s);
+* the anchor: the planner alone replaying the same cycles (the inputs recorded from the run,
+  fed to a fresh :class:`~gcs_occupy.planner.Planner`), and the ratio of the two, which says
+  how much the runner and the scene add on top of planning whatever the machine's speed;
+* the scene alone (the same number of physics steps, no planner);
+* a cProfile of one run: the planner's share and the largest costs.
+
+    .venv/bin/python tools/bench_engagement.py [MISSION] [--repeat 3] [--top 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import pstats
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+from gcs_occupy import engagement
+from gcs_occupy.mission import Mission, load_mission
+from gcs_occupy.planner import Decision, Planner, TrackState, VehicleState
+from sim_link.scene import Scene
+
+MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper_6_3.toml"
+
+Cycle = tuple[list[VehicleState], list[TrackState], float]
+
+
+def record(mission: Mission) -> tuple[list[Cycle], engagement.EngagementResult]:
+    """One run, keeping every cycle's planner inputs."""
+    cycles: list[Cycle] = []
+
+    class Recording(Planner):
+        def plan(self, vehicles: Iterable[VehicleState], tracks: Iterable[TrackState],
+                 t_s: float) -> Decision:
+            vs, ts = list(vehicles), list(tracks)
+            cycles.append((vs, ts, t_s))
+            return super().plan(vs, ts, t_s)
+
+    saved = engagement.Planner
+    engagement.Planner = Recording  # type: ignore[misc]
+    try:
+        result = engagement.run_engagement(mission)
+    finally:
+        engagement.Planner = saved  # type: ignore[misc]
+    return cycles, result
+
+
+def best(repeat: int, fn: object) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()  # type: ignore[operator]
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("mission", nargs="?", default=str(MISSION))
+    parser.add_argument("--repeat", type=int, default=3, help="runs per figure (best is kept)")
+    parser.add_argument("--top", type=int, default=12, help="profile rows to print")
+    args = parser.parse_args()
+    mission = load_mission(args.mission)
+
+    cycles, result = record(mission)  # also warms caches up
+    wall = best(args.repeat, lambda: engagement.run_engagement(mission))
+
+    def replay() -> None:
+        planner = Planner(mission)
+        for vehicles, tracks, t_s in cycles:
+            planner.plan(vehicles, tracks, t_s)
+
+    planner_only = best(args.repeat, replay)
+    steps = round(result.end_s * mission.sim.physics_rate_hz)
+
+    def scene_only() -> None:
+        scene = Scene(mission)
+        for _ in range(steps):
+            scene.step()
+
+    scene_s = best(args.repeat, scene_only)
+
+    prof = cProfile.Profile()
+    prof.enable()
+    engagement.run_engagement(mission)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    total = max(stats.total_tt, 1e-12)  # type: ignore[attr-defined]
+    plan_cum = sum(v[3] for k, v in stats.stats.items()  # type: ignore[attr-defined]
+                   if k[2] == "plan" and k[0].endswith("planner.py"))
+
+    print(f"mission {mission.name}: {result.outcome.value} at {result.end_s:.1f} s, "
+          f"{len(cycles)} planning cycles, {steps} physics steps")
+    print(f"in-process engagement wall time:   {wall:7.3f} s   (goal <= 1 s)")
+    print(f"anchor, the planner alone:         {planner_only:7.3f} s   "
+          f"({planner_only / len(cycles) * 1e3:.3f} ms per cycle)")
+    print(f"ratio engagement / planner alone:  {wall / planner_only:7.2f}")
+    print(f"the scene alone ({steps} steps):    {scene_s:7.3f} s   "
+          f"({scene_s / max(steps, 1) * 1e6:.1f} us per step)")
+    print(f"planner's share of the profiled run: {plan_cum / total:.0%}")
+    out = io.StringIO()
+    pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(args.top)
+    lines = out.getvalue().splitlines()
+    start = next((k for k, line in enumerate(lines) if "ncalls" in line), 0)
+    print("\n".join(lines[start:start + args.top + 1]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
