@@ -63,7 +63,7 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
     phase = d.phase.value if d is not None else "CONNECT"
     banner = Text.assemble(
         (f" {phase} ", _PHASE_STYLE.get(phase, "bold")),
-        f"  {mission.name}  t={snapshot.t_s:7.1f} s  x{snapshot.speedup:g}",
+        f"  {mission.name}  t={snapshot.t_s:7.1f} s  {snapshot.pace}",
         f"  bus: {snapshot.bus_state}" if snapshot.bus_state != "off" else "",
         f"  outcome: {snapshot.outcome}" if snapshot.outcome else "",
     )

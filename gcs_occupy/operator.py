@@ -128,7 +128,7 @@ class BusBridge:
             bus.publish("state", {
                 "t_s": round(snapshot.t_s, 3), "phase": d.phase.value,
                 "leader": d.leader_sysid, "track_id": d.track_id,
-                "live_uavs": sorted(u.sysid for u in d.uavs), "speedup": snapshot.speedup,
+                "live_uavs": sorted(u.sysid for u in d.uavs), "speedup": snapshot.speedup_json,
                 "releases": snapshot.release_count, "losses": snapshot.loss_count,
             }, retain=True, qos=1)
         if snapshot.t_s - self._last_vehicle_t >= 0.5:

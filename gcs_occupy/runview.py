@@ -9,6 +9,7 @@ other a whole object, so the surfaces never import the service (``make lint`` ch
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -35,7 +36,9 @@ class Snapshot:
     mission: Mission
     t_s: float = 0.0
     wall_s: float = 0.0
-    speedup: float = 1.0
+    speedup: float = 1.0  # lockstep: the cap (inf: as fast as it goes)
+    lockstep: bool = False
+    late_fraction: float = 0.0  # free running: the share of planning cycles that ran late
     decision: Decision | None = None
     vehicles: dict[int, VehicleSnapshot] = field(default_factory=dict)
     tracks: list[tuple[Track, float, bool]] = field(default_factory=list)  # track, age, coast
@@ -45,6 +48,19 @@ class Snapshot:
     loss_count: int = 0
     bus_state: str = "off"
     outcome: str | None = None
+
+    @property
+    def speedup_json(self) -> float | str:
+        """The speed-up as JSON has it: a number, or ``"max"``."""
+        return "max" if math.isinf(self.speedup) else self.speedup
+
+    @property
+    def pace(self) -> str:
+        """How mission time runs, for people: ``lockstep max``, ``lockstep <=x10``, or
+        ``x5 late 12%`` when free running (a run that falls behind says so)."""
+        if self.lockstep:
+            return "lockstep max" if math.isinf(self.speedup) else f"lockstep <=x{self.speedup:g}"
+        return f"x{self.speedup:g} late {self.late_fraction:.0%}"
 
 
 class RunControl(Protocol):

@@ -114,7 +114,7 @@ class Engagement:
         self.clock = clock
         self.planner = Planner(mission)
         self.tracks = TrackTable(coast_s=2.0, drop_s=max(10.0, mission.planner.track_timeout_s))
-        self.snapshot = Snapshot(mission, speedup=clock.speedup)
+        self.snapshot = Snapshot(mission, speedup=clock.speedup, lockstep=clock.lockstep)
         self.listeners: list[Callable[[Snapshot], None]] = []
         self.backend: Any = None
         self.releases: list[ReleaseEntry] = []
@@ -871,6 +871,7 @@ async def run_mission(options: RunOptions,
             late = clock.now() > next_t + period
             if late:  # fell behind: say so, do not try to catch up
                 run.late_cycles += 1
+                run.snapshot.late_fraction = run.late_cycles / max(run.cycles, 1)
                 next_t = clock.now()
             if (throttle is not None and throttle.note(late) and clock.speedup > 1.0
                     and isinstance(clock, MissionClock)):

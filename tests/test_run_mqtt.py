@@ -1,10 +1,13 @@
 """``occupy run --mqtt`` end to end: a real mosquitto, the bundled fleet, a subscriber.
 
-Four runs at 10x (the fleet and the run in subprocesses, one at a time):
+Four runs, lockstepped with the bundled fleet (the fleet and the run in subprocesses, one at
+a time), as fast as both can except where the test's own wall-time actions (commands, MQTT
+tracks, a broker outage) must stay short in mission time (a cap of 5x or 10x):
 
 - the full surface: every topic, threat fields, operator commands (good and bad), and the
   target flown from MQTT tracks alone (``--no-adsb``), which this test computes from the
-  mission file and the run's own clock, learnt from the ``state`` and ``events`` topics;
+  mission file at the run's mission time, read from what it publishes (in lockstep the
+  fleet's clock is the run's: one clock);
 - the broker stopped mid-run and restarted: the mission completes, the bus reconnects;
 - abort: outcome ``aborted``, exit code 1;
 - wrong credentials: a clear error, and the mission still flies.
@@ -32,13 +35,14 @@ from broker import Broker
 
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.model import planning_to_geodetic, theta_to_yaw
+from sim_link.testing import kill_group
 
 pytestmark = [pytest.mark.broker, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION_PATH = ROOT / "missions" / "paper_6_3.toml"
 PREFIX = "occupy/paper_6_3"
-SPEEDUP = 10.0
+SPEEDUP = "max"
 TRACK_ID = "4242"  # not the target's ICAO address: a track from here, not from ADS-B
 RUN_TIMEOUT_S = 90.0
 
@@ -150,8 +154,7 @@ class Run:
         deadline = time.monotonic() + timeout_s
         while (code := self.proc.poll()) is None:
             if time.monotonic() > deadline:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+                kill_group(self.proc)
                 raise TimeoutError(f"occupy run did not end within {timeout_s:g} s")
             await asyncio.sleep(0.05)
         return code
@@ -171,24 +174,18 @@ class Run:
         return self.stderr_path.read_text(errors="replace")
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
+        """The run and everything it started (its fleet): the whole process group."""
+        kill_group(self.proc)
 
 
-async def start_run(out: Path, url: str, *extra: str) -> Run:
-    # A shared 2-core machine: a starved run misses its setpoint deadlines, so let other
-    # runs finish first (for at most two minutes).
-    deadline = time.monotonic() + 120.0
-    while os.getloadavg()[0] > 1.5 and time.monotonic() < deadline:
-        await asyncio.sleep(2.0)
+async def start_run(out: Path, url: str, *extra: str, speedup: str = SPEEDUP) -> Run:
     out.parent.mkdir(parents=True, exist_ok=True)
     stderr_path = out.parent / f"{out.name}.stderr"
     with open(stderr_path, "wb") as stderr:
         proc = subprocess.Popen(
             [sys.executable, "-m", "gcs_occupy", "run", str(MISSION_PATH), "--headless",
-             "--speedup", repr(SPEEDUP), "--out", str(out), "--mqtt", url, *extra],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr,
+             "--speedup", speedup, "--out", str(out), "--mqtt", url, *extra],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     run = Run(proc, out, stderr_path)
     _STARTED.append(run)
@@ -207,32 +204,24 @@ def _stop_runs() -> Any:
 
 
 class RunClock:
-    """The run's mission clock, learnt from ``state``; the fleet's from the first bus event.
+    """The run's mission time: the newest ``t_s`` it published (``threat`` every cycle,
+    ``vehicles`` at 2 Hz, ``state`` at 1 Hz).
 
-    Both processes use CLOCK_MONOTONIC, so ``recv - t_s / K`` is the wall instant the run's
-    clock started (plus the message latency: the smallest sample is the best). The fleet,
-    and its target, start moving just before the run opens the bus, whose first event
-    (``bus: connecting``) carries the run's time of that moment.
+    Lockstepped, the fleet's clock is the run's, so the target's true position at that
+    time is the mission's straight line evaluated there, however fast the run goes.
     """
 
     def __init__(self) -> None:
-        self.t0_wall: float | None = None
-        self.fleet_offset_s: float | None = None
+        self.t_s: float | None = None
+        self._seen = 0
 
     def learn(self, sub: Subscriber) -> None:
-        for m in sub.on("state"):
-            if isinstance(m.body, dict) and isinstance(m.body.get("t_s"), float | int):
-                t0 = m.wall - m.body["t_s"] / SPEEDUP
-                self.t0_wall = t0 if self.t0_wall is None else min(self.t0_wall, t0)
-        if self.fleet_offset_s is None:
-            for m in sub.on("events"):
-                if isinstance(m.body, dict) and m.body.get("event") == "bus":
-                    self.fleet_offset_s = float(m.body["t_s"])
-                    break
-
-    def run_t(self) -> float:
-        assert self.t0_wall is not None
-        return (time.monotonic() - self.t0_wall) * SPEEDUP
+        fresh = sub.messages[self._seen:]
+        self._seen += len(fresh)
+        for m in fresh:
+            if m.topic.split("/")[2] in ("threat", "vehicles", "state") and isinstance(
+                    m.body, dict) and isinstance(m.body.get("t_s"), float | int):
+                self.t_s = max(self.t_s or 0.0, float(m.body["t_s"]))
 
 
 def target_truth(mission: Mission, fleet_t: float) -> tuple[float, float]:
@@ -242,9 +231,9 @@ def target_truth(mission: Mission, fleet_t: float) -> tuple[float, float]:
             e.y_m + e.speed_mps * math.sin(e.theta_rad) * fleet_t)
 
 
-def track_payload(mission: Mission, fleet_t: float, run_t: float) -> dict[str, Any]:
+def track_payload(mission: Mission, run_t: float) -> dict[str, Any]:
     e, o = mission.enemy, mission.origin
-    x, y = target_truth(mission, fleet_t)
+    x, y = target_truth(mission, run_t)
     lat, lon, amsl = planning_to_geodetic(x, y, e.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
     return {"lat_deg": float(lat), "lon_deg": float(lon), "alt_m": float(amsl),
             "heading_deg": math.degrees(float(theta_to_yaw(e.theta_rad))),
@@ -252,16 +241,17 @@ def track_payload(mission: Mission, fleet_t: float, run_t: float) -> dict[str, A
 
 
 async def feed_tracks(sub: Subscriber, clock: RunClock, mission: Mission,
-                      sent: list[tuple[float, float]]) -> None:
-    """Publish the true target at ~2 Hz of mission time, forever."""
+                      sent: list[float]) -> None:
+    """Publish the true target every 0.5 s of the run's mission time, forever (each report
+    stamped with its time, so the run extrapolates it however late it arrives)."""
+    last = -math.inf
     while True:
         clock.learn(sub)
-        if clock.t0_wall is not None and clock.fleet_offset_s is not None:
-            run_t = clock.run_t()
-            fleet_t = run_t - clock.fleet_offset_s
-            if await sub.publish(f"tracks/{TRACK_ID}", track_payload(mission, fleet_t, run_t)):
-                sent.append((run_t, fleet_t))
-        await asyncio.sleep(0.5 / SPEEDUP)
+        if clock.t_s is not None and clock.t_s >= last + 0.5:
+            last = clock.t_s
+            if await sub.publish(f"tracks/{TRACK_ID}", track_payload(mission, last)):
+                sent.append(last)
+        await asyncio.sleep(0.005)
 
 
 async def command(sub: Subscriber, body: Any, timeout_s: float = 10.0) -> dict[str, Any]:
@@ -284,7 +274,9 @@ VEHICLE_FIELDS = {"t_s", "sysid", "flavour", "mode", "armed", "link_ok", "link_a
 async def test_every_topic_commands_and_mqtt_tracks_fly_the_mission(
         mosquitto: Broker, mission: Mission, tmp_path: Path) -> None:
     async with subscribed(mosquitto) as sub:
-        run = await start_run(tmp_path / "run", mosquitto.url(), "--no-adsb")
+        # At most 5x: operator commands and MQTT tracks come and go in wall time, and at 5x
+        # a round trip is a fraction of a mission second however fast the machine is.
+        run = await start_run(tmp_path / "run", mosquitto.url(), "--no-adsb", speedup="5")
         clock, sent = RunClock(), []
         feeder = asyncio.create_task(feed_tracks(sub, clock, mission, sent))
         try:
@@ -302,8 +294,11 @@ async def test_every_topic_commands_and_mqtt_tracks_fly_the_mission(
             since = len(sub.messages)
             assert await command(sub, {"id": 1, "command": "pause"}) == {
                 "id": 1, "command": "pause", "ok": True, "error": None}
-            await sub.wait_for("state", lambda s: s.get("phase") == "HOLD", 10, since)
-            await asyncio.sleep(0.5)  # 5 s of mission time on hold
+            held = await sub.wait_for("state", lambda s: s.get("phase") == "HOLD", 10, since)
+            # 3 s of mission time on hold (however fast the run goes): a longer hold lets
+            # the faster target pass the loitering formation and escape.
+            await sub.wait_for("vehicles/1", lambda v: v["t_s"] >= held.body["t_s"] + 3.0, 10,
+                               since)
             since = len(sub.messages)
             assert (await command(sub, {"id": 2, "command": "resume"}))["ok"] is True
             await sub.wait_for("state", lambda s: s.get("phase") not in ("HOLD", None), 10,
@@ -380,13 +375,12 @@ async def test_every_topic_commands_and_mqtt_tracks_fly_the_mission(
     assert "operator pause" in planner_texts and "operator resume" in planner_texts
 
     # The mission flew on our track: the planner's target (cycles.jsonl) is where we said.
-    assert clock.fleet_offset_s is not None
     errors = []
     for line in (run.out / "cycles.jsonl").read_text().splitlines():
         cyc = json.loads(line)
         if cyc["track"] == int(TRACK_ID) and cyc["target"] is not None and (
                 report["kill_t_s"] is None or cyc["t_s"] < report["kill_t_s"]):
-            x, y = target_truth(mission, cyc["t_s"] - clock.fleet_offset_s)
+            x, y = target_truth(mission, cyc["t_s"])
             errors.append(math.hypot(cyc["target"][0] - x, cyc["target"][1] - y))
     assert len(errors) > 500
     errors.sort()
@@ -407,10 +401,11 @@ async def test_every_topic_commands_and_mqtt_tracks_fly_the_mission(
 async def test_broker_restart_mid_run_reconnects_and_the_mission_completes(
         mosquitto: Broker, tmp_path: Path) -> None:
     async with subscribed(mosquitto) as sub:
-        run = await start_run(tmp_path / "run", mosquitto.url())
+        # At most 10x: the mission must outlast the broker's outage and the reconnect.
+        run = await start_run(tmp_path / "run", mosquitto.url(), speedup="10")
         await sub.wait_for("state", lambda s: s.get("phase") == "TRACK", 40)
         mosquitto.stop()
-        await asyncio.sleep(1.5)  # 15 s of mission time without a broker
+        await asyncio.sleep(1.5)  # up to 15 s of mission time without a broker
         assert run.returncode is None  # still flying
         mosquitto.start()
         since = len(sub.messages)
