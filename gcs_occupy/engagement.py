@@ -16,7 +16,10 @@ Per planning period (``1 / planner.rate_hz``), as the lockstepped ground station
 * **What the planner does** - its setpoints are flown the way the PX4 autopilot flies a
   SET_POSITION_TARGET with a lead point and a velocity (or a bare position to loiter
   around): :meth:`sim_link.physics.FleetState.command_target`, the same method the
-  autopilot emulation calls; its releases are judged by the scene's referee at once.
+  autopilot emulation calls, from :data:`OFFBOARD_AFTER_S` after the first setpoint on (the
+  ground station's OFFBOARD switch); its releases are judged by the scene's referee at once.
+* **When** - the first cycle comes one planning period in (a lockstepped ground station
+  plans once the fleet has stepped and reported), then every period.
 * **The physics** - ``scene.step()`` at ``sim.physics_rate_hz`` until the next cycle.
 
 The figures come from :mod:`gcs_occupy.scorecard`: the scene's truth (exposure, separation,
@@ -56,6 +59,10 @@ from .scorecard import (
 from .tracks import TrackTable
 
 _EPS_S = 1e-9
+OFFBOARD_AFTER_S = 1.0
+"""The ground station streams a PX4 vehicle's setpoints this long before it switches it to
+OFFBOARD (``gcs_occupy.link.station``: OFFBOARD after >= 1 s of setpoints); until then the
+vehicle holds as it started."""
 
 
 @dataclass(frozen=True)
@@ -244,20 +251,21 @@ def run_engagement(
     duration_s: float | None = None,
     failures: Mapping[int, float] | None = None,
     on_step: Callable[[float, Planner], None] | None = None,
+    planner: Planner | None = None,
 ) -> EngagementResult:
     """Fly ``mission`` with :class:`Planner` in the loop until an outcome; see the module doc.
 
     ``seed`` seeds the scene as the bundled fleet does (default: the mission's ``[sim]
     seed``); ``failures`` maps sysid -> time of a permanent vehicle failure (added to the
     mission's faults); ``on_step(t_s, planner)`` is called before each cycle (tests use it
-    to pause or abort).
+    to pause or abort); ``planner`` flies instead of a fresh ``Planner(mission)``.
     """
     if any(u.start != "airborne" for u in mission.uavs):
         raise ValueError("the in-process runner flies airborne starts only; "
                          "fly ground starts with `occupy run`")
     extra = [make_fault("vehicle_failure", sid, t) for sid, t in (failures or {}).items()]
     scene = Scene(mission, seed=seed, faults=extra)
-    planner = Planner(mission)
+    planner = Planner(mission) if planner is None else planner
     view = _View(scene, mission.planner.track_timeout_s)
     truth = scene.truth
     ids = scene.sysids
@@ -273,8 +281,14 @@ def run_engagement(
     releases: list[ReleaseRecord] = []
     traces = _Traces(ids)
     outcome: Outcome | None = None
-    t = 0.0
-    k = 0
+    # The first cycle after one period: the fleet's first telemetry comes with its first
+    # step (as it reaches the lockstepped ground station).
+    k = 1
+    t = plan_dt
+    while scene.t_s + scene.dt_s * 0.5 <= t:
+        scene.step()
+        view.sample()
+    engaged_t: float | None = None
     while outcome is None:
         t = k * plan_dt
         if on_step is not None:
@@ -310,10 +324,13 @@ def run_engagement(
         if outcome is not None:
             break
 
-        for sp in decision.setpoints:
-            i = index[sp.sysid]
-            if scene.state.alive[i]:
-                fly_setpoint(scene, i, sp)
+        if decision.setpoints and engaged_t is None:
+            engaged_t = t + OFFBOARD_AFTER_S
+        if engaged_t is not None and t + _EPS_S >= engaged_t:
+            for sp in decision.setpoints:
+                i = index[sp.sysid]
+                if scene.state.alive[i]:
+                    fly_setpoint(scene, i, sp)
         k += 1
         t_next = k * plan_dt
         while scene.t_s + scene.dt_s * 0.5 <= t_next:

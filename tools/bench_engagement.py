@@ -20,7 +20,7 @@ import io
 import pstats
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from gcs_occupy import engagement
@@ -44,20 +44,14 @@ def record(mission: Mission) -> tuple[list[Cycle], engagement.EngagementResult]:
             cycles.append((vs, ts, t_s))
             return super().plan(vs, ts, t_s)
 
-    saved = engagement.Planner
-    engagement.Planner = Recording  # type: ignore[misc]
-    try:
-        result = engagement.run_engagement(mission)
-    finally:
-        engagement.Planner = saved  # type: ignore[misc]
-    return cycles, result
+    return cycles, engagement.run_engagement(mission, planner=Recording(mission))
 
 
-def best(repeat: int, fn: object) -> float:
+def best(repeat: int, fn: Callable[[], object]) -> float:
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
-        fn()  # type: ignore[operator]
+        fn()
         times.append(time.perf_counter() - start)
     return min(times)
 
@@ -93,8 +87,9 @@ def main() -> int:
     engagement.run_engagement(mission)
     prof.disable()
     stats = pstats.Stats(prof)
-    total = max(stats.total_tt, 1e-12)  # type: ignore[attr-defined]
-    plan_cum = sum(v[3] for k, v in stats.stats.items()  # type: ignore[attr-defined]
+    raw: dict[tuple[str, int, str], tuple[float, ...]] = getattr(stats, "stats", {})
+    total = max(float(getattr(stats, "total_tt", 0.0)), 1e-12)
+    plan_cum = sum(v[3] for k, v in raw.items()
                    if k[2] == "plan" and k[0].endswith("planner.py"))
 
     print(f"mission {mission.name}: {result.outcome.value} at {result.end_s:.1f} s, "

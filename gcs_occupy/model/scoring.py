@@ -115,6 +115,9 @@ class _Grid:
     sin_b: FloatArray
     ours_geometric: FloatArray  # (c,)
     enemy_geometric: FloatArray  # (c,)
+    tsd_rows: dict[tuple[float, float, float, bytes], FloatArray] = field(
+        default_factory=dict, compare=False, hash=False)
+    """Weighted Tsd over the grid per (ranges, weight, heights): altitudes rarely change."""
 
 
 @lru_cache(maxsize=16)
@@ -151,12 +154,28 @@ def _distance_term(
     """``weight * Tsd`` over the grid for each height: (*height.shape, c), computed (and
     weighted) once per height."""
     unique, inverse = np.unique(height_m, return_inverse=True)
-    tsd = distance_advantage(grid.range_m, missile_range_m, radar_range_m, unique[:, None])
-    if weight != 1.0:
-        tsd = weight * tsd
+    key = (missile_range_m, radar_range_m, weight, unique.tobytes())
+    tsd = grid.tsd_rows.get(key)
+    if tsd is None:
+        tsd = distance_advantage(grid.range_m, missile_range_m, radar_range_m, unique[:, None])
+        if weight != 1.0:
+            tsd = weight * tsd
+        tsd.flags.writeable = False  # shared by every cycle at these heights
+        if len(grid.tsd_rows) >= 64:
+            grid.tsd_rows.clear()
+        grid.tsd_rows[key] = tsd
     if unique.size == 1:
         return np.broadcast_to(tsd[0], (*np.shape(height_m), grid.range_m.size))
     return tsd[inverse.reshape(np.shape(height_m))]
+
+
+@lru_cache(maxsize=64)
+def _relative_T(ours_E: float, n: int, enemy_E: float, k: int, exponent_x: float) -> FloatArray:
+    """``T`` of ``n`` UAVs against ``k`` targets: constant for the fleet sizes."""
+    f_r, f_b = cooperative_indices(ours_E, n, enemy_E, k, exponent_x)
+    t = relative_capability(f_r, f_b)
+    t.flags.writeable = False
+    return t
 
 
 def candidate_points(targets: ArrayLike, params: ScoringParams) -> FloatArray:
@@ -298,10 +317,8 @@ def score_fleet(
         uav_b, tgt_b, params.enemy_radar_width_rad, params.sector_margin_beta,
         params.pseudo_range_factor_K, params.enemy_radar_range_m, params.ours_missile_range_m,
     )
-    f_r, f_b = cooperative_indices(
-        params.ours_capability_E, n, params.enemy_capability_E, k, params.count_exponent_x
-    )
-    relative_T = relative_capability(f_r, f_b)
+    relative_T = _relative_T(params.ours_capability_E, n, params.enemy_capability_E, k,
+                             params.count_exponent_x)
 
     # Candidates (k, c, 2). S and the exposure X at each: the cached geometric part (c,)
     # plus the speed index (k, n, 1) and the distance index per altitude.
