@@ -271,10 +271,11 @@ class RunScore:
 
     # -- feeding --------------------------------------------------------------------------
     def update(self, dt_s: float, xyz_m: FloatArray, alive: BoolArray,
-               target: Sequence[float] | None) -> None:
+               target: Sequence[float] | None, exposed_now: BoolArray | None = None) -> None:
         """One sample ``dt_s`` after the previous: positions (n, 3) of every mission UAV in
         mission order, which are live, and the target ``(x, y, theta, alt)`` (None when
-        destroyed or unknown: nothing is exposed)."""
+        destroyed or unknown: nothing is exposed). ``exposed_now`` (n,): :func:`exposed`
+        already evaluated for this sample (the scene's referee tracks the same condition)."""
         sep = min_separation_m(xyz_m, alive)
         if sep < self.min_separation_m:
             self.min_separation_m = sep
@@ -282,7 +283,8 @@ class RunScore:
             if self.stretch_s.any():
                 self.stretch_s[:] = 0.0
             return
-        now = exposed(xyz_m, alive, target, self.radar_range_m, self.radar_width_rad)
+        now = (exposed(xyz_m, alive, target, self.radar_range_m, self.radar_width_rad)
+               if exposed_now is None else exposed_now)
         if not now.any():
             if self.stretch_s.any():
                 self.stretch_s[:] = 0.0

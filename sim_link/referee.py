@@ -67,6 +67,10 @@ class Referee:
         self.enemy_missiles = mission.enemy.side.missiles
         self.track_s = np.zeros(n)
         self.locked = np.zeros(n, dtype=bool)
+        self._nobody = np.zeros(n, dtype=bool)
+        self.tracked = self._nobody
+        """Which UAVs the enemy's radar held at the last step: live, inside its sector and
+        within its radar range (the scorecard's sector exposure). Read-only."""
         self.next_enemy_shot_s = 0.0
 
     # -- geometry -------------------------------------------------------------------------
@@ -116,6 +120,7 @@ class Referee:
         """Advance the enemy's track timers by ``dt_s`` and judge its fire."""
         out: list[Judgement] = []
         enemy = self.mission.enemy
+        self.tracked = self._nobody
         if not target.alive:
             self.track_s[:] = 0.0
             self.locked[:] = False
@@ -129,6 +134,7 @@ class Referee:
         m = radar_sector(uav_xy, np.array([target.x_m, target.y_m]), target.theta_rad,
                          enemy.radar_width_rad)
         tracked = (m != 0.0) & (d <= enemy.side.radar_range_m) & state.alive
+        self.tracked = tracked
         self.track_s = np.where(tracked, self.track_s + dt_s, 0.0)
         now_locked = tracked & (self.track_s >= enemy.lock_time_s - 1e-9)
         for i in np.flatnonzero(now_locked & ~self.locked):

@@ -133,6 +133,8 @@ class Scene:
             self._notify(out, j)
         xyz = self._xyz
         xyz[:, 0], xyz[:, 1], xyz[:, 2] = s.x_m, s.y_m, s.alt_m
+        # The referee's track is the sector exposure (live, in the sector, in radar range).
         self.truth.update(dt, xyz, s.alive,
-                          (tg.x_m, tg.y_m, tg.theta_rad, tg.alt_m) if tg.alive else None)
+                          (tg.x_m, tg.y_m, tg.theta_rad, tg.alt_m) if tg.alive else None,
+                          self.referee.tracked)
         return out

@@ -47,13 +47,16 @@ def record(mission: Mission) -> tuple[list[Cycle], engagement.EngagementResult]:
     return cycles, engagement.run_engagement(mission, planner=Recording(mission))
 
 
-def best(repeat: int, fn: Callable[[], object]) -> float:
-    times = []
+def best(repeat: int, fn: Callable[[], object]) -> tuple[float, float]:
+    """The best wall time and the best CPU time of this process over ``repeat`` runs (on a
+    busy machine the CPU time is the steadier of the two)."""
+    walls, cpus = [], []
     for _ in range(repeat):
-        start = time.perf_counter()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        walls.append(time.perf_counter() - wall0)
+        cpus.append(time.process_time() - cpu0)
+    return min(walls), min(cpus)
 
 
 def main() -> int:
@@ -94,12 +97,14 @@ def main() -> int:
 
     print(f"mission {mission.name}: {result.outcome.value} at {result.end_s:.1f} s, "
           f"{len(cycles)} planning cycles, {steps} physics steps")
-    print(f"in-process engagement wall time:   {wall:7.3f} s   (goal <= 1 s)")
-    print(f"anchor, the planner alone:         {planner_only:7.3f} s   "
-          f"({planner_only / len(cycles) * 1e3:.3f} ms per cycle)")
-    print(f"ratio engagement / planner alone:  {wall / planner_only:7.2f}")
-    print(f"the scene alone ({steps} steps):    {scene_s:7.3f} s   "
-          f"({scene_s / max(steps, 1) * 1e6:.1f} us per step)")
+    print(f"{'':36}{'wall':>8}{'cpu':>8}")
+    print(f"{'in-process engagement (goal <= 1 s)':36}{wall[0]:8.3f}{wall[1]:8.3f}")
+    print(f"{'anchor: the planner alone':36}{planner_only[0]:8.3f}{planner_only[1]:8.3f}"
+          f"   ({planner_only[1] / len(cycles) * 1e3:.3f} ms cpu per cycle)")
+    print(f"{'ratio engagement / planner alone':36}{wall[0] / planner_only[0]:8.2f}"
+          f"{wall[1] / planner_only[1]:8.2f}")
+    print(f"{'the scene alone':36}{scene_s[0]:8.3f}{scene_s[1]:8.3f}"
+          f"   ({scene_s[1] / max(steps, 1) * 1e6:.1f} us cpu per step)")
     print(f"planner's share of the profiled run: {plan_cum / total:.0%}")
     out = io.StringIO()
     pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(args.top)

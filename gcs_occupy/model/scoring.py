@@ -153,7 +153,11 @@ def _distance_term(
 ) -> FloatArray:
     """``weight * Tsd`` over the grid for each height: (*height.shape, c), computed (and
     weighted) once per height."""
-    unique, inverse = np.unique(height_m, return_inverse=True)
+    flat = np.ravel(height_m)
+    if flat.size and bool((flat == flat[0]).all()):  # one altitude for all: the usual case
+        unique, inverse = flat[:1], np.zeros(flat.size, dtype=np.intp)
+    else:
+        unique, inverse = np.unique(height_m, return_inverse=True)
     key = (missile_range_m, radar_range_m, weight, unique.tobytes())
     tsd = grid.tsd_rows.get(key)
     if tsd is None:
