@@ -7,17 +7,23 @@ with the mission's seed (1) the leader's first missile hits.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gcs_occupy.engagement import EngagementResult, run_engagement
+from gcs_occupy.engagement import EngagementResult, fly_setpoint, run_engagement
+from gcs_occupy.link.encode import setpoint_messages
+from gcs_occupy.link.flavour import PX4
 from gcs_occupy.mission import Mission, load_mission
-from gcs_occupy.planner import Planner
+from gcs_occupy.planner import Planner, Setpoint
 from gcs_occupy.protocol import LossCause, Outcome
 from gcs_occupy.scorecard import EGRESS_S
-from sim_link.testing import mission_variant
+from sim_link import physics as ph
+from sim_link.scene import Scene
+from sim_link.testing import gcs_message, mission_variant
+from sim_link.world import World
 
 MISSION_PATH = Path(__file__).resolve().parents[1] / "missions" / "paper_6_3.toml"
 HONEST = {Outcome.TARGET_DESTROYED, Outcome.TARGET_ESCAPED, Outcome.MISSILES_SPENT,
@@ -171,3 +177,32 @@ def test_a_faster_target_gone_past_the_fleet_has_escaped(mission):
     assert e.speed_mps > mission.airframe.v_max_mps
     assert result.outcome is Outcome.TARGET_ESCAPED, result.summary()
     assert result.releases == []
+
+
+@pytest.mark.parametrize("loiter", [False, True])
+def test_a_setpoint_is_flown_as_the_px4_autopilot_flies_its_message(mission, loiter):
+    """The runner and the bundled fleet's PX4 emulation read a setpoint through the same
+    FleetState.command_target: the wire's SET_POSITION_TARGET_GLOBAL_INT (lat/lon 1e-7 deg,
+    float32 velocity) lands on the same guidance commands as the planner's Setpoint."""
+    world, scene = World(mission), Scene(mission)
+    i, sysid = 1, mission.uavs[1].sysid
+    x, y = float(scene.state.x_m[i]), float(scene.state.y_m[i])
+    sp = Setpoint(sysid, 0.7, 480.0, 1200.0, (x + 4800.0 * math.cos(0.7),
+                                             y + 4800.0 * math.sin(0.7)), None, "track",
+                  loiter=loiter, loiter_radius_m=6000.0 if loiter else 0.0)
+    (out,) = setpoint_messages(PX4, sysid, sp, mission.origin)
+    ap = world.autopilots[i]
+    flown = ap.parse_global_setpoint(gcs_message(out.name, **out.fields))
+    assert flown is not None
+    ap.fly_target(flown)
+    fly_setpoint(scene, i, sp)
+    a, b = world.state, scene.state
+    assert a.mode[i] == b.mode[i] == (ph.POINT if loiter else ph.CARROT)
+    assert a.cmd_x_m[i] == pytest.approx(b.cmd_x_m[i], abs=0.05)
+    assert a.cmd_y_m[i] == pytest.approx(b.cmd_y_m[i], abs=0.05)
+    assert a.cmd_alt_m[i] == pytest.approx(b.cmd_alt_m[i], abs=0.01)
+    assert a.cmd_radius_m[i] == b.cmd_radius_m[i] and a.cmd_dir[i] == b.cmd_dir[i]
+    assert a.cmd_speed_mps[i] == pytest.approx(b.cmd_speed_mps[i], rel=1e-6)
+    if not loiter:
+        assert a.cmd_course_rad[i] == pytest.approx(b.cmd_course_rad[i], abs=1e-6)
+        assert b.cmd_speed_mps[i] == pytest.approx(480.0)
