@@ -299,6 +299,7 @@ class Planner:
         self._released: set[int] = set()  # UAVs that have released on the current target
         self._pending_events: list[str] = []
         self._relative_Ts: dict[int, FloatArray] = {}
+        self._gates: dict[tuple[float, float, float], FloatArray] = {}
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -779,14 +780,22 @@ class Planner:
         ``R`` forward while the target closes ``V_T * (pi/2) / u_max``; the gate is ``E`` pushed
         out by that much, so a UAV crossing it can still turn in before the sector edge.
         """
-        af, e = self.mission.airframe, self.mission.enemy
-        half = self.params.sector_margin_beta * e.radar_width_rad / 2.0
-        v = float(np.mean(list(self._cruise.values())))
-        u = float(max_turn_rate(v, af.bank_max_rad))
-        radius = v / u
-        r_radar = e.side.radar_range_m
-        return np.array([r_radar * math.cos(half) + radius + target_v_mps * (math.pi / 2) / u,
-                         side * (r_radar * math.sin(half) + radius)])
+        key = (target_v_mps, side, self.params.sector_margin_beta)
+        gate = self._gates.get(key)
+        if gate is None:  # the same every cycle while the target keeps its speed
+            af, e = self.mission.airframe, self.mission.enemy
+            half = self.params.sector_margin_beta * e.radar_width_rad / 2.0
+            v = float(np.mean(list(self._cruise.values())))
+            u = float(max_turn_rate(v, af.bank_max_rad))
+            radius = v / u
+            r_radar = e.side.radar_range_m
+            gate = np.array([r_radar * math.cos(half) + radius + target_v_mps * (math.pi / 2) / u,
+                             side * (r_radar * math.sin(half) + radius)])
+            gate.flags.writeable = False
+            if len(self._gates) > 64:
+                self._gates.clear()
+            self._gates[key] = gate
+        return gate
 
     def _relative_T(self, n: int) -> FloatArray:
         """``T`` of ``n`` UAVs against one target (constant for a fleet size)."""
