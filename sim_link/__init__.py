@@ -8,7 +8,10 @@ Layout (each a small contract):
 - :mod:`sim_link.target`, :mod:`sim_link.referee`: the enemy aircraft and the judge.
 - :mod:`sim_link.faults`: packet loss, latency, link cuts, failures, GPS faults.
 - :mod:`sim_link.telemetry`: packet builders (state -> messages as data) and streams.
-- :mod:`sim_link.world`: all of the above, synchronous, socket-free (``World.step``).
+- :mod:`sim_link.scene`: physics, target, referee and vehicle faults, MAVLink-free
+  (``Scene.step``): what the in-process runner flies too.
+- :mod:`sim_link.world`: the scene wrapped in autopilots and telemetry, socket-free
+  (``World.step``).
 - :mod:`sim_link.transport`: encoding, UDP/TCP/shared links, signing, input hygiene.
 - :mod:`sim_link.fleet`: the asyncio runner; :func:`sim_link.fleet.run_fleet`.
 - :mod:`sim_link.testing`: helpers for tests (free ports, subprocess fleet, GCS client).

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 
 
 class World:
-    """Mission state and behaviour of every vehicle; no I/O."""
+    """The scene as MAVLink vehicles: autopilots, telemetry, judgements said aloud; no I/O."""
 
     def __init__(
         self,
