@@ -46,6 +46,10 @@ class MissionClock:
     def wall_elapsed(self) -> float:
         return self._wall() - self._start
 
+    def restart(self) -> None:
+        """Mission time 0 is now."""
+        self._t0, self._m0 = self._wall(), 0.0
+
     def set_speedup(self, speedup: float) -> None:
         """Run at ``speedup`` from now on, continuing from the present mission time."""
         if not speedup > 0 or math.isinf(speedup):

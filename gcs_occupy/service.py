@@ -823,6 +823,8 @@ async def run_mission(options: RunOptions,
         await run.backend.start()
         if fleet is not None:
             await fleet.start()
+            if isinstance(clock, MissionClock):
+                clock.restart()  # free running: mission time 0 is the fleet's start
         if options.mqtt:
             from .bus import MqttBus, parse_bus_url
             from .operator import BusBridge

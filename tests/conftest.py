@@ -21,6 +21,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from broker import Broker, running_broker
+from runs import PAPER_MISSION, Run, occupy_run
 
 SESSION_TAG = "GCS_OCCUPY_TEST_SESSION"
 
@@ -81,3 +82,12 @@ def mosquitto_auth(tmp_path: Path) -> Iterator[Broker]:
     """A mosquitto that admits only user ``pilot`` with password ``s3cret``."""
     with running_broker(tmp_path, users={"pilot": "s3cret"}) as broker:
         yield broker
+
+
+@pytest.fixture(scope="session")
+def paper_lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Run:
+    """The paper's mission, ``occupy run`` lockstepped at ``--speedup max`` against the
+    bundled fleet: flown once per session and read by the end-to-end, agreement and
+    determinism tests (a run is a pure function of mission and seed)."""
+    out = tmp_path_factory.mktemp("paper_lockstep") / "run"
+    return occupy_run(PAPER_MISSION, out, "--duration", "300", speedup="max", timeout_s=240.0)

@@ -5,9 +5,6 @@
   run cannot leave its fleet (or mavsdk_server) behind.
 - :func:`occupy_run`: the same, run to its end with a timeout; returns a :class:`Run` with
   the exit code, output and the parsed run folder.
-- :func:`wait_for_cpu`: the machine is small and shared; a free-running run starved of CPU
-  flies late cycles, so wait a little for the load to drop before starting one (a
-  lockstepped run does not care, and does not wait).
 - :func:`mission_with_faults`: the paper's mission file with ``[[fault]]`` tables appended.
 - :func:`tlog_messages`: the messages of a ``.tlog`` read back with pymavlink.
 """
@@ -15,10 +12,8 @@
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -32,7 +27,7 @@ from pymavlink import mavutil
 from sim_link.testing import kill_group
 
 __all__ = ["PAPER_MISSION", "Run", "kill_group", "load_run", "mission_with_faults",
-           "occupy_process", "occupy_run", "read_jsonl", "tlog_messages", "wait_for_cpu"]
+           "occupy_process", "occupy_run", "read_jsonl", "tlog_messages"]
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_MISSION = REPO / "missions" / "paper_6_3.toml"
@@ -76,24 +71,6 @@ class Run:
                 f"report.json: {report}\nlast events:\n{events}\n")
 
 
-def wait_for_cpu(max_load: float = 1.5, max_wait_s: float = 20.0) -> None:
-    """Sleep (at most ``max_wait_s``) while the 1-minute load average is above ``max_load``."""
-    deadline = time.monotonic() + max_wait_s
-    while os.getloadavg()[0] > max_load and time.monotonic() < deadline:
-        time.sleep(2.0)
-
-
-def free_running(extra: Sequence[str]) -> bool:
-    """Whether ``occupy run ... EXTRA`` flies free running (its speed then depends on the
-    machine): with ``--no-lockstep``, or, unless ``--lockstep`` is given, against vehicles it
-    did not start or through MAVSDK."""
-    args = list(extra)
-    if "--no-lockstep" in args or "--lockstep" in args:
-        return "--no-lockstep" in args
-    return "--connect" in args or any(
-        pair == ("--backend", "mavsdk") for pair in itertools.pairwise(args))
-
-
 def occupy_args(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
                 headless: bool = True) -> list[str]:
     """The command line; ``speedup`` inf (or ``"max"``) is ``--speedup max``."""
@@ -122,15 +99,13 @@ def occupy_process(mission: str | Path, out: Path, *extra: str, speedup: float |
 
 
 def occupy_run(mission: str | Path, out: Path, *extra: str, speedup: float | str = 10.0,
-               timeout_s: float = 90.0, headless: bool = True,
-               wait_cpu: bool | None = None) -> Run:
+               timeout_s: float = 90.0, headless: bool = True) -> Run:
     """Run ``occupy run MISSION --speedup K [--headless] --out OUT EXTRA...`` to its end.
 
-    ``wait_cpu`` (default: for free-running runs only) waits for the load to drop first.
+    No waiting for a quiet machine: a lockstepped run does not depend on the load, and a
+    free one at a low speed-up keeps up on a loaded machine.
     On ``timeout_s`` the run's process group is stopped and ``returncode`` is None.
     """
-    if free_running(extra) if wait_cpu is None else wait_cpu:
-        wait_for_cpu()
     start = time.monotonic()
     with occupy_process(mission, out, *extra, speedup=speedup, headless=headless) as proc:
         args = list(map(str, proc.args))  # type: ignore[arg-type]  # the list given above

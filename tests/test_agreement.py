@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from runs import PAPER_MISSION, occupy_run
+from runs import PAPER_MISSION, Run, occupy_run
 
 from gcs_occupy.engagement import run_engagement
 from gcs_occupy.mission import load_mission
@@ -41,12 +41,14 @@ def geometry(folder: Path, name: str) -> Path:
 
 
 @pytest.mark.parametrize("name", list(GEOMETRIES))
-def test_in_process_and_over_mavlink_agree(tmp_path: Path, name: str) -> None:
+def test_in_process_and_over_mavlink_agree(tmp_path: Path, name: str,
+                                           paper_lockstep_run: Run) -> None:
     path = geometry(tmp_path, name)
     mission = load_mission(path)
     inproc = run_engagement(mission)
-    run = occupy_run(path, tmp_path / "run", "--duration", "300", speedup="max",
-                     timeout_s=240.0)
+    # the paper's geometry is the session's shared run of the paper mission file
+    run = paper_lockstep_run if name == "paper" else occupy_run(
+        path, tmp_path / "run", "--duration", "300", speedup="max", timeout_s=240.0)
     report = run.report
     assert report is not None and not run.timed_out, run.describe()
     assert report["lockstep"] is True

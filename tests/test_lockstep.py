@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from runs import PAPER_MISSION, REPO, occupy_run
+from runs import PAPER_MISSION, REPO, Run, occupy_run
 
 from gcs_occupy.link.convert import referee_message
 from gcs_occupy.protocol import DONE_NAME, GRANT_NAME, REFEREE_COMPID, Judgement
@@ -209,9 +209,9 @@ def _verdict(report: dict[str, Any]) -> tuple[Any, ...]:
 
 
 @pytest.mark.slow
-def test_same_mission_and_seed_same_result_on_a_loaded_machine(tmp_path: Path) -> None:
-    quiet = occupy_run(PAPER_MISSION, tmp_path / "quiet", "--duration", "300",
-                       speedup="max", timeout_s=180.0)
+def test_same_mission_and_seed_same_result_on_a_loaded_machine(
+        tmp_path: Path, paper_lockstep_run: Run) -> None:
+    quiet = paper_lockstep_run  # the session's run of the paper mission (conftest)
     with busy_load() as load:
         assert load and all(p.poll() is None for p in load)
         loaded = occupy_run(PAPER_MISSION, tmp_path / "loaded", "--duration", "300",

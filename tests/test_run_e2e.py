@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +66,8 @@ def mission() -> Mission:
 
 
 @pytest.fixture(scope="module")
-def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Run:
-    out = tmp_path_factory.mktemp("paper") / "run"
-    return occupy_run(PAPER_MISSION, out, *DURATION, speedup=SPEEDUP, timeout_s=RUN_TIMEOUT_S)
+def paper_run(paper_lockstep_run: Run) -> Run:
+    return paper_lockstep_run  # flown once per session (conftest)
 
 
 @pytest.fixture(scope="module")
@@ -344,25 +344,45 @@ def assert_free_engagement(run: Run, mission: Mission) -> None:
     assert run.report["min_separation_m"] >= mission.planner.safe_distance_m, run.describe()
 
 
+FREE_RUNS = {
+    "mavsdk": ["--backend", "mavsdk"],  # PX4 flavour; MAVSDK always flies free
+    "ardupilot": ["--no-lockstep", "--flavour", "ardupilot"],
+}
+
+
+@pytest.fixture(scope="module")
+def free_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
+    """The free-running runs, flown at the same time: at 2x each mostly waits, and two of
+    them side by side cost the suite one run's wall time."""
+    base = tmp_path_factory.mktemp("free")
+    near = _near_mission(base)
+    with ThreadPoolExecutor(len(FREE_RUNS)) as pool:
+        futures = {name: pool.submit(occupy_run, near, base / name, *args, *DURATION,
+                                     speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
+                   for name, args in FREE_RUNS.items()}
+        return {name: f.result() for name, f in futures.items()}
+
+
 @pytest.mark.peer
-def test_mavsdk_backend_flies_free_against_px4_fleet(tmp_path: Path, mission: Mission) -> None:
-    run = occupy_run(_near_mission(tmp_path), tmp_path / "run", "--backend", "mavsdk",
-                     *DURATION, speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
+def test_mavsdk_backend_flies_free_against_px4_fleet(free_runs: dict[str, Run],
+                                                    mission: Mission) -> None:
+    run = free_runs["mavsdk"]
     assert run.report is not None and run.report["backend"] == "mavsdk", run.describe()
     assert_free_engagement(run, mission)
 
 
-def test_free_running_ardupilot_fleet(tmp_path: Path, mission: Mission) -> None:
-    run = occupy_run(_near_mission(tmp_path), tmp_path / "run", "--no-lockstep", "--flavour",
-                     "ardupilot", *DURATION, speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
+def test_free_running_ardupilot_fleet(free_runs: dict[str, Run], mission: Mission) -> None:
+    run = free_runs["ardupilot"]
     assert_free_engagement(run, mission)
     assert run.report is not None and run.report["speedup"] == FREE_SPEEDUP
+    flavours = {e.get("flavour") for e in run.events if e.get("event") == "vehicle_discovered"}
+    assert flavours == {"arduplane"}, flavours
 
 
 def test_free_running_behind_its_cycles_lowers_the_fleet_speedup(tmp_path: Path) -> None:
     # 100x: 1000 planning cycles per wall second, more than any machine here runs, so the
     # cycles fall behind; the run halves SIM_SPEEDUP on the fleet (and its own clock).
-    run = occupy_run(PAPER_MISSION, tmp_path / "run", "--no-lockstep", "--duration", "60",
+    run = occupy_run(PAPER_MISSION, tmp_path / "run", "--no-lockstep", "--duration", "120",
                      speedup=100.0, timeout_s=RUN_TIMEOUT_S)
     assert not run.timed_out, run.describe()
     _no_traceback(run)
@@ -440,7 +460,7 @@ def test_connect_to_a_fleet_started_separately(tmp_path: Path, mission: Mission)
         assert len(urls) == len(mission.uavs), fleet.lines
         connect = [a for url in urls for a in ("--connect", url)]
         run = occupy_run(PAPER_MISSION, tmp_path / "run", *connect, "--lockstep", *DURATION,
-                         speedup=SPEEDUP, timeout_s=RUN_TIMEOUT_S, wait_cpu=False)
+                         speedup=SPEEDUP, timeout_s=RUN_TIMEOUT_S)
         assert fleet.proc.poll() is None, "occupy run must not stop a fleet it did not start"
     links = {e.get("link") for e in run.events if e.get("event") == "vehicle_discovered"}
     assert links == set(urls), run.describe()
