@@ -10,13 +10,26 @@ from typing import Any
 
 from rich.console import Console
 
+from .bus import BusUrlError
 from .dashboard import Dashboard
-from .runview import Snapshot
-from .service import Engagement, RunOptions, run_mission
+from .operator import MqttSurface
+from .runview import Snapshot, Surface
+from .service import Engagement, RunError, RunOptions, run_mission
 
 _LOGGED = {"planner", "release", "release_judged", "release_failed", "link_lost",
            "link_regained", "vehicle_discovered", "engage_failed", "takeoff", "bus",
-           "operator_command", "vehicles_missing", "unknown_vehicles_ignored"}
+           "operator_command", "vehicles_missing", "unknown_vehicles_ignored", "judgement",
+           "speedup_lowered", "guidance_lost"}
+
+
+def surfaces_for(options: RunOptions) -> list[Surface]:
+    """The operator surfaces the options ask for (the MQTT bus with ``--mqtt``)."""
+    if not options.mqtt:
+        return []
+    try:
+        return [MqttSurface(options.mqtt, options.mqtt_ca)]
+    except BusUrlError as exc:
+        raise RunError(f"--mqtt {exc}") from None
 
 
 class LineLog:
@@ -42,7 +55,7 @@ async def run_with_log(options: RunOptions) -> dict[str, Any]:
     def attach(run: Engagement) -> None:
         run.listeners.append(lambda snap: log(snap, run))
 
-    return await run_mission(options, on_ready=attach)
+    return await run_mission(options, on_ready=attach, surfaces=surfaces_for(options))
 
 
 async def run_with_dashboard(options: RunOptions, console: Console | None = None
@@ -56,8 +69,9 @@ async def run_with_dashboard(options: RunOptions, console: Console | None = None
         dashboard.publish(run.snapshot)
         task = asyncio.create_task(dashboard.run(), name="dashboard")
 
+    surfaces = surfaces_for(options)
     try:
-        return await run_mission(options, on_ready=attach)
+        return await run_mission(options, on_ready=attach, surfaces=surfaces)
     finally:
         if task is not None:
             task.cancel()

@@ -8,15 +8,15 @@ nothing and gets a precise error.
 
 from __future__ import annotations
 
+import asyncio
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import Any
 
+from .bus import MqttBus, parse_bus_url
 from .model import theta_to_yaw
 from .model.capability import cooperative_indices, relative_capability
 from .runview import WEIGHT_KEYS, RunControl, Snapshot
-
-if TYPE_CHECKING:
-    from .bus import MqttBus
 
 COMMANDS = ("pause", "resume", "abort", "set_weights")
 SOURCE = "mqtt"  # the ``source`` of the commands this bridge passes on
@@ -140,3 +140,39 @@ class BusBridge:
             for event in snapshot.events[-min(fresh, 50):]:
                 bus.publish("events", event, qos=1)
         self._events_sent = snapshot.event_count
+
+
+class MqttSurface:
+    """The bus as a run's surface (:class:`gcs_occupy.runview.Surface`): the bridge and the
+    client, opened when the run flies and closed with its outcome.
+
+    A malformed URL raises :class:`gcs_occupy.bus.BusUrlError` here, before anything flies.
+    """
+
+    name = "bus"
+
+    def __init__(self, url: str, ca_file: str | None = None) -> None:
+        self.url = parse_bus_url(url)
+        self.ca_file = ca_file
+        self.bus: MqttBus | None = None
+        self._task: asyncio.Task[None] | None = None
+
+    async def open(self, control: RunControl, view: Snapshot) -> Callable[[Snapshot], None]:
+        bridge = BusBridge(control)
+        self.bus = bridge.bus = MqttBus(
+            self.url, view.mission.name, on_command=bridge.on_command,
+            on_track=control.external_track, on_state=bridge.on_state, ca_file=self.ca_file)
+        self._task = asyncio.create_task(self.bus.run(), name="mqtt bus")
+        return bridge.publish
+
+    async def close(self, outcome: str) -> dict[str, Any]:
+        bus = self.bus
+        if bus is None:
+            return {}
+        figures = {"published": bus.published, "dropped": bus.dropped,
+                   "reconnects": bus.reconnects, "state": bus.state}
+        bus.publish("state", {"phase": "ENDED", "outcome": outcome}, retain=True)
+        await asyncio.sleep(0.05)  # let the sender take it
+        await bus.close(self._task)
+        return figures
+

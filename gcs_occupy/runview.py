@@ -10,7 +10,7 @@ other a whole object, so the surfaces never import the service (``make lint`` ch
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -84,3 +84,22 @@ class RunControl(Protocol):
 
     def bus_state(self, state: str, detail: str) -> None:
         """The bus's connection state changed: shown in the view, kept in the event log."""
+
+    def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
+        """A target track from outside the MAVLink links (the bus's ``tracks/<id>``, JSON
+        fields as the README gives them); None, or why it is refused."""
+
+
+class Surface(Protocol):
+    """An operator surface (the MQTT bus): opened once the run's links are up, handed every
+    published view, closed at the end with the outcome. The CLI builds them; the service
+    only calls these three, so it never imports a surface."""
+
+    name: str
+    """Its figures go into the report under this key."""
+
+    async def open(self, control: RunControl, view: Snapshot) -> Callable[[Snapshot], None]:
+        """Start; returns the listener the run calls with each published view."""
+
+    async def close(self, outcome: str) -> dict[str, Any]:
+        """Say how the run ended and stop; figures for the report."""

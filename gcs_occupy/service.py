@@ -25,7 +25,7 @@ import signal
 import sys
 import time
 import zlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +47,7 @@ from .protocol import (
     LossCause,
 )
 from .record import RunRecorder, default_run_dir
-from .runview import WEIGHT_KEYS, Snapshot
+from .runview import WEIGHT_KEYS, Snapshot, Surface
 from .scorecard import ExitState, RunScore, decide_outcome, off_boresight_rad
 from .scorecard import escaped as target_escaped
 from .tracks import TrackTable
@@ -751,8 +751,11 @@ def _summary(report: dict[str, Any]) -> str:
 
 
 async def run_mission(options: RunOptions,
-                      on_ready: Callable[[Engagement], None] | None = None) -> dict[str, Any]:
-    """Fly one mission to its end; returns report.json's content (also written to disk)."""
+                      on_ready: Callable[[Engagement], None] | None = None,
+                      surfaces: Sequence[Surface] = ()) -> dict[str, Any]:
+    """Fly one mission to its end; returns report.json's content (also written to disk).
+
+    ``surfaces`` (the MQTT bus) are opened once the links are up and closed at the end."""
     mission = load_mission(options.mission_path)
     for url in options.connect:
         try:
@@ -761,13 +764,6 @@ async def run_mission(options: RunOptions,
             raise RunError(f"--connect {exc}") from None
     if options.backend not in ("pymavlink", "mavsdk"):
         raise RunError(f"unknown backend {options.backend!r} (pymavlink or mavsdk)")
-    if options.mqtt:
-        from .bus import BusUrlError, parse_bus_url
-
-        try:
-            parse_bus_url(options.mqtt)
-        except BusUrlError as exc:
-            raise RunError(f"--mqtt {exc}") from None
     bundled = not options.connect
     if options.lockstep is None:
         # MAVSDK keeps its own wall-clock timers and threads: it flies free running.
@@ -785,8 +781,7 @@ async def run_mission(options: RunOptions,
     run = Engagement(mission, options, recorder, clock)
     key = options.signing_key or mission.signing_key
     fleet: BundledFleet | None = None
-    bus_task: asyncio.Task[None] | None = None
-    bus = None
+    opened: list[Surface] = []
     outcome = "interrupted"
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -825,17 +820,9 @@ async def run_mission(options: RunOptions,
             await fleet.start()
             if isinstance(clock, MissionClock):
                 clock.restart()  # free running: mission time 0 is the fleet's start
-        if options.mqtt:
-            from .bus import MqttBus, parse_bus_url
-            from .operator import BusBridge
-
-            bridge = BusBridge(run)
-            bus = MqttBus(parse_bus_url(options.mqtt), mission.name,
-                          on_command=bridge.on_command, on_track=run.external_track,
-                          on_state=bridge.on_state, ca_file=options.mqtt_ca)
-            bridge.bus = bus
-            run.listeners.append(bridge.publish)
-            bus_task = asyncio.create_task(bus.run(), name="mqtt bus")
+        for surface in surfaces:
+            run.listeners.append(await surface.open(run, run.snapshot))
+            opened.append(surface)
         period = 1.0 / mission.planner.rate_hz
         driver: Lockstep | None = None
         if isinstance(clock, LockstepClock):
@@ -891,12 +878,11 @@ async def run_mission(options: RunOptions,
         run.snapshot.outcome = outcome
         for task in list(run._tasks):
             task.cancel()
-        if bus is not None:
-            report["bus"] = {"published": bus.published, "dropped": bus.dropped,
-                             "reconnects": bus.reconnects, "state": bus.state}
-            bus.publish("state", {"phase": "ENDED", "outcome": outcome}, retain=True)
-            await asyncio.sleep(0.05)
-            await bus.close(bus_task)
+        for surface in opened:
+            try:
+                report[surface.name] = await surface.close(outcome)
+            except Exception:  # a surface's failure never costs the run its report
+                log.exception("closing the %s failed", surface.name)
         if run.backend is not None:
             with contextlib.suppress(Exception):
                 await run.backend.close()
