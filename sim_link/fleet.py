@@ -222,8 +222,9 @@ class FleetRunner:
             return
         w.receive(i, msg)
 
-    def flush(self) -> None:
-        """Encode and send everything the world has said."""
+    def flush(self, mark: bool = False) -> None:
+        """Encode and send everything the world has said; ``mark``: then the step mark on
+        every link (in the same datagrams)."""
         w = self.world
         out = w.drain()
         # Links given frames now, in first-use order (the others have nothing buffered:
@@ -251,6 +252,9 @@ class FleetRunner:
                     ln = link_of[i]
                     ln.send_frame(frame)
                     used[ln] = None
+        if mark:
+            self.mark()  # flushes every link
+            return
         for ln in used:
             ln.flush()
 
@@ -336,8 +340,7 @@ class FleetRunner:
         cpu0 = time.process_time()
         wall0 = self.clock()
         try:
-            self.flush()
-            self.mark()
+            self.flush(mark=True)
             while not self._stopping.is_set():
                 if w.t_s + dt * 0.5 <= self.granted_t_s:
                     while w.t_s + dt * 0.5 <= self.granted_t_s:
@@ -346,8 +349,7 @@ class FleetRunner:
                             self._release_delayed()
                         if len(w.outbox) > 200:
                             self.flush()
-                    self.flush()
-                    self.mark()
+                    self.flush(mark=True)
                     await asyncio.sleep(0)
                     continue
                 self._granted.clear()
