@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
+from .catalog import mission_lines, resolve_mission
 from .mission import MissionError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -102,6 +103,15 @@ def _plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _missions(args: argparse.Namespace) -> int:
+    lines = mission_lines()
+    if not lines:
+        print("occupy: no shipped missions found (a broken install?)", file=sys.stderr)
+        return EXIT_FAILED
+    print("\n".join(lines))
+    return EXIT_OK
+
+
 def _sim(args: argparse.Namespace) -> int:
     from sim_link.cli import main as sim_main
 
@@ -123,13 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
                                 parser_class=_Parser)
 
     p = sub.add_parser("assess", help="threat assessment at a mission's initial geometry")
-    p.add_argument("mission", help="mission file (TOML)")
+    p.add_argument("mission", help="mission file (TOML), or a shipped one by name "
+                                   "(occupy missions)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_assess)
 
     p = sub.add_parser("run", help="fly a mission over MAVLink (the bundled SITL fleet by "
                        "default)")
-    p.add_argument("mission", help="mission file (TOML)")
+    p.add_argument("mission", help="mission file (TOML), or a shipped one by name "
+                                   "(occupy missions)")
     p.add_argument("--connect", action="append", metavar="URL",
                    help="fly what answers here instead of the bundled fleet (repeatable): "
                         "udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
@@ -174,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default RUN_DIR)")
     p.set_defaults(func=_plot)
 
+    p = sub.add_parser("missions", help="the missions shipped with the package: name, file, "
+                       "description (any command flies one by name: occupy run paper_6_3)")
+    p.set_defaults(func=_missions)
+
     p = sub.add_parser("sim", help="run the bundled SITL fleet for a mission", add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=_sim)
@@ -185,6 +201,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        if getattr(args, "mission", None):  # a shipped mission's name reads as its file
+            args.mission = str(resolve_mission(args.mission))
         return func(args)
     except MissionError as exc:
         print(f"occupy: {exc}", file=sys.stderr)

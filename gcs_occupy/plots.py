@@ -195,8 +195,8 @@ def _find_mission(name: str, folder: Path, mission_file: Path | None
         mission, geometry = _load(own)
         return mission, geometry, None if mission is not None else geometry.source
     older = f"no {MISSION_FILE} in the run folder (recorded before runs kept their mission)"
-    for base in (Path.cwd(), folder.resolve().parent, Path(__file__).resolve().parents[1]):
-        path = base / "missions" / f"{name}.toml"
+    for base in (Path.cwd(), folder.resolve().parent, Path(__file__).resolve().parent):
+        path = base / "missions" / f"{name}.toml"  # the last: the package's shipped missions
         if path.is_file():
             mission, geometry = _load(path)
             return mission, geometry, f"{older}: geometry from {path}"

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gcs_occupy.catalog import resolve_mission
 from gcs_occupy.mission import FLAVOURS, Fault, MissionError, load_mission
 from gcs_occupy.protocol import DONE_NAME, GRANT_NAME, LOCKSTEP_IDLE_EXIT_S, REFEREE_COMPID
 
@@ -92,7 +93,8 @@ def _positive(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="occupy sim", description="Run the bundled MAVLink SITL fleet of a mission.",
                 epilog=LOCKSTEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mission", help="mission file (TOML)")
+    p.add_argument("mission", help="mission file (TOML), or a shipped one by name "
+                                   "(occupy missions)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--link", choices=LINK_KINDS, default="udp",
                    help="udp: one UDP port per vehicle, 14540+i (default); tcp: TCP servers "
@@ -133,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
-    mission = load_mission(args.mission)
+    mission = load_mission(resolve_mission(args.mission))  # a file, or a shipped mission's name
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise _BadInput(f"--duration must be > 0, got {args.duration}")
     loop = asyncio.get_running_loop()
