@@ -14,6 +14,12 @@ Topics under ``occupy/<mission>/``:
 
 The broker going away never stops the flying: the client reconnects with jittered
 exponential back-off, reports its state, and drops (and counts) what it could not send.
+
+Inbound is bounded too (issue 8): at most :data:`INBOX_LIMIT` messages wait for the receiver
+(aiomqtt's ``max_queued_incoming_messages``), the last :data:`COMMAND_RESERVE` places of them
+for commands only, so a flood of tracks is dropped (and counted) before a single operator
+command is; a payload over :data:`MAX_PAYLOAD_BYTES` is refused unread; the receiver lets the
+planning loop run between every :data:`RECEIVE_BATCH` messages.
 """
 
 from __future__ import annotations
@@ -34,6 +40,16 @@ from aiomqtt.exceptions import MqttConnectError
 log = logging.getLogger(__name__)
 
 OUTBOX_LIMIT = 1000
+INBOX_LIMIT = 1000
+"""Inbound messages waiting for the receiver at most (commands included)."""
+COMMAND_RESERVE = 100
+"""The last places of the inbox, taken only by commands: a track flood never drops one."""
+MAX_PAYLOAD_BYTES = 4096
+"""A track or a command is a few hundred bytes; anything larger is refused unread."""
+RECEIVE_BATCH = 20
+"""Messages handled before the receiver yields to the planning loop."""
+REJECTIONS_LOGGED = 20
+"""Refused tracks logged one by one; after these, only counted (``tracks_rejected``)."""
 CONNECTED, CONNECTING, DISCONNECTED, AUTH_FAILED, STOPPED = (
     "connected", "connecting", "disconnected", "auth_failed", "stopped")
 
@@ -93,6 +109,10 @@ class MqttBus:
         self.published = 0
         self.received = 0
         self.reconnects = 0
+        self.tracks_received = 0
+        self.tracks_rejected = 0
+        self.inbox_dropped = 0  # tracks the full inbox had no place for
+        self.commands_dropped = 0
         self._retained: dict[str, bytes] = {}
         self._in_flight = False
 
@@ -124,7 +144,35 @@ class MqttBus:
             tls_context = ssl.create_default_context(cafile=self.ca_file)
         return aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
                               password=self.url.password, tls_context=tls_context,
-                              timeout=5.0, keepalive=10)
+                              timeout=5.0, keepalive=10,
+                              max_queued_incoming_messages=INBOX_LIMIT,
+                              queue_type=self._inbox_type())
+
+    def _inbox_type(self) -> type[asyncio.Queue[aiomqtt.Message]]:
+        """aiomqtt's incoming queue, bounded, counting what it drops (aiomqtt itself would
+        log a warning per message of a flood and count nothing)."""
+        bus = self
+        command_topic = f"{self.prefix}/cmd"
+
+        class Inbox(asyncio.Queue[aiomqtt.Message]):
+            def put_nowait(self, item: aiomqtt.Message) -> None:
+                waiting = self.qsize()
+                if str(item.topic) == command_topic:
+                    if waiting >= INBOX_LIMIT:
+                        bus.commands_dropped += 1
+                        return
+                elif waiting >= INBOX_LIMIT - COMMAND_RESERVE:
+                    bus.inbox_dropped += 1
+                    return
+                super().put_nowait(item)
+
+        return Inbox
+
+    def inbound_counters(self) -> dict[str, int]:
+        """The report's figures of what came in, and what was dropped or refused."""
+        return {"received": self.received, "tracks_received": self.tracks_received,
+                "tracks_rejected": self.tracks_rejected, "inbox_dropped": self.inbox_dropped,
+                "commands_dropped": self.commands_dropped}
 
     async def run(self) -> None:
         delay = 0.5
@@ -193,18 +241,29 @@ class MqttBus:
             if reply is not None:
                 await client.publish(f"{self.prefix}/cmd/result",
                                      json.dumps(reply).encode(), qos=1)
+            elif self.received % RECEIVE_BATCH == 0:
+                # A queued message is taken without suspending: let the planning loop run.
+                await asyncio.sleep(0)
 
     def _handle(self, topic: str, payload: Any) -> dict[str, Any] | None:
         """Decode one inbound message; a command gets a result, bad input an error."""
         is_command = topic == f"{self.prefix}/cmd"
+        if not is_command:
+            self.tracks_received += 1
         try:
-            body = json.loads(bytes(payload).decode("utf-8"))
+            raw = bytes(payload)
+            if len(raw) > MAX_PAYLOAD_BYTES:
+                raise ValueError(f"payload of {len(raw)} bytes (at most {MAX_PAYLOAD_BYTES})")
+            body = json.loads(raw.decode("utf-8"))
             if not isinstance(body, dict):
                 raise ValueError("payload must be a JSON object")
         except (ValueError, UnicodeDecodeError) as exc:
-            log.warning("bad MQTT payload on %s: %s", topic, exc)
-            return {"id": None, "command": None, "ok": False,
-                    "error": f"malformed JSON: {exc}"} if is_command else None
+            if is_command:
+                log.warning("bad MQTT payload on %s: %s", topic, exc)
+                return {"id": None, "command": None, "ok": False,
+                        "error": f"malformed JSON: {exc}"}
+            self._track_rejected(topic, f"malformed JSON: {exc}")
+            return None
         if is_command:
             name = body.get("command")
             try:
@@ -219,8 +278,15 @@ class MqttBus:
         except Exception as exc:  # e.g. a field of the wrong type the handler did not expect
             error = f"track rejected: {exc!r}"
         if error is not None:
-            log.warning("rejected MQTT track %s: %s", track_id, error)
+            self._track_rejected(track_id, error)
         return None
+
+    def _track_rejected(self, where: str, error: str) -> None:
+        self.tracks_rejected += 1
+        if self.tracks_rejected <= REJECTIONS_LOGGED:
+            log.warning("rejected MQTT track %s: %s", where, error)
+            if self.tracks_rejected == REJECTIONS_LOGGED:
+                log.warning("further rejected MQTT tracks are only counted")
 
     async def close(self, task: asyncio.Task[None] | None, flush_s: float = 1.0) -> None:
         """Stop the task, first giving the outbox up to ``flush_s`` to drain (the final state)."""

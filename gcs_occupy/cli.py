@@ -53,6 +53,7 @@ def _run(args: argparse.Namespace) -> int:
         headless=args.headless,
         out_dir=Path(args.out) if args.out else None, signing_key=args.signing_key,
         flavour=args.flavour, mqtt=args.mqtt, mqtt_ca=args.mqtt_ca, no_adsb=args.no_adsb,
+        track_id=args.track_id, adsb_sources=args.adsb_source or [],
         max_duration_s=args.duration,
     )
     if args.headless:
@@ -175,6 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mqtt-ca", metavar="FILE", help="CA certificate for mqtts://")
     p.add_argument("--no-adsb", action="store_true",
                    help="ignore ADS-B tracks (use tracks from the bus only)")
+    p.add_argument("--track-id", metavar="ID",
+                   help="the target's track id (an MQTT tracks/<ID>, decimal or 0x hex; "
+                        "default: the mission's [enemy] track_id, else its ICAO address); "
+                        "other tracks are shown, never engaged")
+    p.add_argument("--adsb-source", type=int, action="append", metavar="SYSID",
+                   help="also take ADS-B from this MAVLink system (a surveillance source; "
+                        "repeatable); by default only from the mission's vehicles")
     p.add_argument("--duration", type=_positive, metavar="S",
                    help="stop after this many mission seconds (default: the mission's)")
     p.set_defaults(func=_run)

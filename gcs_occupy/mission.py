@@ -208,6 +208,7 @@ class Enemy:
     motion: str
     turn_rate_radps: float
     weave_period_s: float
+    track_id: str | None = None  # an MQTT track id naming the target (gcs_occupy.tracks)
 
 
 @dataclass(frozen=True)
@@ -448,6 +449,7 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         motion=e.text("motion", "straight", TARGET_MOTIONS),
         turn_rate_radps=math.radians(e.number("turn_rate_deg_s", 0.0)),
         weave_period_s=e.number("weave_period_s", 60.0, gt=0),
+        track_id=e.optional_text("track_id"),
     )
     e.done()
 

@@ -170,7 +170,7 @@ class MqttSurface:
         if bus is None:
             return {}
         figures = {"published": bus.published, "dropped": bus.dropped,
-                   "reconnects": bus.reconnects, "state": bus.state}
+                   "reconnects": bus.reconnects, "state": bus.state, **bus.inbound_counters()}
         bus.publish("state", {"phase": "ENDED", "outcome": outcome}, retain=True)
         await asyncio.sleep(0.05)  # let the sender take it
         await bus.close(self._task)

@@ -24,7 +24,6 @@ import os
 import signal
 import sys
 import time
-import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,7 +49,7 @@ from .record import RunRecorder, default_run_dir
 from .runview import WEIGHT_KEYS, Snapshot, Surface
 from .scorecard import ExitState, RunScore, decide_outcome, off_boresight_rad
 from .scorecard import escaped as target_escaped
-from .tracks import TrackTable
+from .tracks import Rejection, TrackBounds, TrackTable, designated_target, track_id_from_name
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +77,8 @@ class RunOptions:
     mqtt: str | None = None
     mqtt_ca: str | None = None
     no_adsb: bool = False
+    track_id: str | None = None  # the target's track id (default: the mission's enemy)
+    adsb_sources: list[int] = field(default_factory=list)  # besides our own vehicles
     fleet_args: list[str] = field(default_factory=list)
     max_duration_s: float | None = None
     discovery_timeout_s: float = _DISCOVERY_TIMEOUT_S
@@ -113,7 +114,11 @@ class Engagement:
         self.recorder = recorder
         self.clock = clock
         self.planner = Planner(mission)
-        self.tracks = TrackTable(coast_s=2.0, drop_s=max(10.0, mission.planner.track_timeout_s))
+        self.tracks = TrackTable(
+            coast_s=2.0, drop_s=max(10.0, mission.planner.track_timeout_s),
+            target_id=designated_target(mission, options.track_id),
+            bounds=TrackBounds.for_mission(mission), on_event=self.event,
+            observers_xy=[(u.x_m, u.y_m) for u in mission.uavs])
         self.snapshot = Snapshot(mission, speedup=clock.speedup, lockstep=clock.lockstep)
         self.listeners: list[Callable[[Snapshot], None]] = []
         self.backend: Any = None
@@ -211,14 +216,16 @@ class Engagement:
             return
         if track.track_id in self.destroyed_tracks:
             return
+        # ADS-B only from our own discovered vehicles, or a named surveillance source.
+        if not ((reporter in self.missiles and reporter in self.backend.vehicles)
+                or reporter in self.options.adsb_sources):
+            self.tracks.refuse(track, Rejection.UNTRUSTED_SOURCE, f"reported by {reporter}")
+            return
         self.tracks.update(track, self.clock.now())
 
     def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
         """A track from the bus (``tracks/<id>``): JSON with lat/lon/alt and velocity."""
-        try:
-            ident = int(track_id, 0) if track_id.lower().startswith("0x") else int(track_id)
-        except ValueError:
-            ident = zlib.crc32(track_id.encode()) & 0xFFFFFF  # stable across runs
+        ident = track_id_from_name(track_id)
         try:
             lat, lon = float(body["lat_deg"]), float(body["lon_deg"])
             alt = None if body.get("alt_m") is None else float(body["alt_m"])
@@ -235,16 +242,17 @@ class Engagement:
                                   str(body.get("callsign", track_id)), "mqtt")
         if track is None:
             return "track values out of range"
-        # The report's own time (mission seconds, the clock `state` publishes) when it is
-        # plausible, so delivery delay does not become position error; else its arrival.
+        # The report's own time (mission seconds, the clock `state` publishes), so delivery
+        # delay does not become position error; without one, its arrival. The table
+        # rejects a time from the future or older than the track timeout.
         now = self.clock.now()
-        seen_t = body.get("t_s")
-        if not (isinstance(seen_t, int | float) and not isinstance(seen_t, bool)
-                and now - 30.0 <= seen_t <= now + 1.0):
-            seen_t = now
-        if track.track_id not in self.destroyed_tracks:
-            self.tracks.update(track, float(seen_t))
-        return None
+        seen_t = body.get("t_s", now)
+        if isinstance(seen_t, bool) or not isinstance(seen_t, int | float):
+            return f"t_s must be a number of mission seconds, got {seen_t!r}"
+        if track.track_id in self.destroyed_tracks:
+            return None
+        rejected = self.tracks.update(track, float(seen_t), now)
+        return None if rejected is None else f"implausible track: {rejected.value}"
 
     # -- the operator's control (runview.RunControl) -------------------------------------
     def _operator_command(self, command: str, source: str) -> None:
@@ -339,10 +347,12 @@ class Engagement:
         return set(self._shot_down)
 
     def _track_states(self, t_s: float) -> list[TrackState]:
-        estimates = self.tracks.estimates(t_s)
-        self.snapshot.tracks = [(e.track, e.age_s, e.coasting) for e in estimates]
-        out = [TrackState(e.track.track_id, e.track.x_m, e.track.y_m, e.track.alt_m,
-                          e.track.theta_rad, e.track.v_mps, e.age_s) for e in estimates]
+        # Only the designated target reaches the planner; other tracks are shown and counted.
+        engaged = self.tracks.engaged(t_s)
+        self.snapshot.tracks = [(e.track, e.age_s, e.coasting) for e in self.tracks.shown(t_s)]
+        out = [] if engaged is None else [TrackState(
+            engaged.track.track_id, engaged.track.x_m, engaged.track.y_m, engaged.track.alt_m,
+            engaged.track.theta_rad, engaged.track.v_mps, engaged.age_s)]
         # A destroyed target stops being reported; the planner is told it is destroyed.
         last = self.snapshot.decision.track_id if self.snapshot.decision else None
         for track_id in self.destroyed_tracks:
@@ -360,6 +370,7 @@ class Engagement:
     def cycle(self) -> Decision:
         t = self.clock.now()
         states, snaps = self._vehicle_states()
+        self.tracks.observe((v.x_m, v.y_m) for v in states if v.link_ok)
         tracks = self._track_states(t)
         decision = self.planner.plan(states, tracks, t)
         for text in decision.events:
@@ -486,6 +497,7 @@ class Engagement:
             "late_cycles": self.late_cycles,
             "late_fraction": round(self.late_cycles / max(self.cycles, 1), 4),
             "backend": self.options.backend,
+            "tracks": self.tracks.counters(),
         }
 
 

@@ -276,7 +276,8 @@ async def test_every_topic_commands_and_mqtt_tracks_fly_the_mission(
     async with subscribed(mosquitto) as sub:
         # At most 5x: operator commands and MQTT tracks come and go in wall time, and at 5x
         # a round trip is a fraction of a mission second however fast the machine is.
-        run = await start_run(tmp_path / "run", mosquitto.url(), "--no-adsb", speedup="5")
+        run = await start_run(tmp_path / "run", mosquitto.url(), "--no-adsb",
+                              "--track-id", TRACK_ID, speedup="5")
         clock, sent = RunClock(), []
         feeder = asyncio.create_task(feed_tracks(sub, clock, mission, sent))
         try:
