@@ -13,10 +13,16 @@ so every parameter is read through :func:`_num` / :func:`_int`, never ``int()`` 
 Flavours:
 
 - :class:`Px4Autopilot`: MAV_AUTOPILOT_PX4, ``custom_mode = main << 16 | sub << 24``;
-  OFFBOARD only with a live setpoint stream (>= 0.5 s), COM_OF_LOSS_T failsafe to HOLD.
+  OFFBOARD as PX4's commander has it: available from the first setpoint, lost after
+  COM_OF_LOSS_T without one, then the failsafe of COM_OBL_RC_ACT.
 - :class:`ArduPlaneAutopilot`: MAV_AUTOPILOT_ARDUPILOTMEGA, ArduPlane mode numbers;
   GUIDED flies DO_REPOSITION points; SET_POSITION_TARGET_GLOBAL_INT moves altitude only;
-  GCS failsafe on SYSID_MYGCS heartbeats (FS_GCS_ENABL, FS_LONG_TIMEOUT).
+  GCS failsafe on SYSID_MYGCS heartbeats (FS_GCS_ENABL, off as shipped; FS_LONG_TIMEOUT,
+  FS_LONG_ACTN).
+
+Every parameter a flavour exposes is declared once, in :data:`PX4_PARAMS` /
+:data:`ARDUPLANE_PARAMS`: wire type, bounds, the upstream default and the upstream file
+that says so, and where the fleet's value comes from (:class:`ParamSpec`).
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -86,8 +92,6 @@ SENSORS = (S_GYRO | S_ACCEL | S_MAG | S_BARO | S_GPS | S_RATE | S_ATT | S_YAW | 
 CAP_BASE = 1 | 2 | 4 | 8 | 128 | 256 | 8192
 CAP_PARAM_BYTEWISE, CAP_PARAM_C_CAST = 16, 131072
 
-SETPOINT_STREAM_MIN_S = 0.5
-"""OFFBOARD needs setpoints arriving for at least this long (no gap above it)."""
 ABSURD_M = 1.0e7
 ABSURD_ALT_M = 1.0e5
 ABSURD_V_MPS = 1.0e4
@@ -110,6 +114,46 @@ def _int(value: Any, default: int | None = None) -> int | None:
     if f is None or abs(f) > 2**53:
         return default
     return round(f)
+
+
+# Where an exposed parameter's value comes from (ParamSpec.kind).
+SHIPPED = "shipped"
+"""The upstream default, as the firmware (and, for PX4, the emulated airframe) ships it."""
+IDENTITY = "identity"
+"""The vehicle's sysid from the mission: upstream ships 1, SITL numbers its instances."""
+MISSION = "mission"
+"""The mission's [airframe] / [[uav]]: the fleet's airframe file (a 450 m/s jet cannot fly
+on a 22 m/s default). ``default`` still names what upstream ships."""
+SIM = "sim"
+"""The fleet's speed-up (ArduPilot SITL's SIM_SPEEDUP, set from --speedup as
+sim_vehicle.py does)."""
+PARAM_KINDS = (SHIPPED, IDENTITY, MISSION, SIM)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One exposed parameter: its wire type and bounds, what upstream ships, and the source.
+
+    ``default`` is None when upstream has no such parameter; ``of_mission`` gives the value
+    of a MISSION parameter.
+    """
+
+    ptype: int
+    lo: float
+    hi: float
+    kind: str
+    default: float | None
+    source: str
+    of_mission: Callable[[Mission, Uav], float] | None = None
+
+
+def _airframe(field: str, scale: Callable[[float], float] = float
+              ) -> Callable[[Mission, Uav], float]:
+    return lambda m, u: scale(getattr(m.airframe, field))
+
+
+def _cruise(m: Mission, u: Uav) -> float:
+    return u.speed_mps
 
 
 class AutopilotHost(Protocol):
@@ -191,7 +235,6 @@ class Autopilot:
         self.flown: FlownTarget | None = None
         self.pending_setpoint: tuple[str, Any] | None = None
         self.last_setpoint_s = -math.inf
-        self.setpoint_run_since_s = -math.inf
         self.gcs_heartbeat_s: dict[int, float] = {}
         self.handlers: dict[str, Callable[[Any], None]] = {
             "HEARTBEAT": self.on_heartbeat,
@@ -240,9 +283,8 @@ class Autopilot:
     # -- to be provided by a flavour ----------------------------------------------------
 
     weapon_command = CMD_DO_SET_ACTUATOR
-
-    def make_params(self) -> list[Param]:
-        raise NotImplementedError
+    param_specs: ClassVar[dict[str, ParamSpec]] = {}
+    """Every parameter the flavour exposes, in PARAM_VALUE index order."""
 
     def start_mode(self) -> None:
         raise NotImplementedError
@@ -330,12 +372,21 @@ class Autopilot:
     def limit_params(self) -> dict[str, str]:
         return {}
 
-    def common_sim_params(self) -> list[Param]:
-        af = self.world.mission.airframe
-        return [
-            Param("SIM_SPEEDUP", float(self.world.speedup), REAL32, 0.0, 1e6),
-            Param("SIM_ACCEL_MAX", af.accel_max_mps2, REAL32, 0.1, 1000.0),
-        ]
+    def make_params(self) -> list[Param]:
+        return [Param(name, self.param_value(spec), spec.ptype, spec.lo, spec.hi)
+                for name, spec in self.param_specs.items()]
+
+    def param_value(self, spec: ParamSpec) -> float:
+        """The value this vehicle starts with (see :data:`PARAM_KINDS`)."""
+        if spec.kind == IDENTITY:
+            return float(self.uav.sysid)
+        if spec.kind == SIM:
+            return float(self.world.speedup)
+        if spec.kind == MISSION and spec.of_mission is not None:
+            return float(spec.of_mission(self.world.mission, self.uav))
+        if spec.kind != SHIPPED or spec.default is None:
+            raise ValueError(f"parameter spec without a value: {spec}")
+        return spec.default
 
     # -- state for telemetry ------------------------------------------------------------
 
@@ -784,15 +835,7 @@ class Autopilot:
     # -- setpoints ----------------------------------------------------------------------
 
     def note_setpoint(self) -> None:
-        t = self.t_s
-        if t - self.last_setpoint_s > SETPOINT_STREAM_MIN_S:
-            self.setpoint_run_since_s = t
-        self.last_setpoint_s = t
-
-    def setpoint_stream_ok(self) -> bool:
-        t = self.t_s
-        return (t - self.last_setpoint_s <= SETPOINT_STREAM_MIN_S
-                and t - self.setpoint_run_since_s >= SETPOINT_STREAM_MIN_S - 1e-9)
+        self.last_setpoint_s = self.t_s
 
     def parse_local_setpoint(self, msg: Any) -> FlownTarget | None:
         """SET_POSITION_TARGET_LOCAL_NED -> an ENU target; None (counted) if unusable."""
@@ -984,6 +1027,8 @@ PX4_MANUAL, PX4_ALTCTL, PX4_POSCTL, PX4_AUTO, PX4_ACRO, PX4_OFFBOARD, PX4_STABIL
     1, 2, 3, 4, 5, 6, 7)
 PX4_AUTO_READY, PX4_AUTO_TAKEOFF, PX4_AUTO_LOITER, PX4_AUTO_MISSION = 1, 2, 3, 4
 PX4_AUTO_RTL, PX4_AUTO_LAND = 5, 6
+OBL_LAND, OBL_HOLD = 4, 5
+"""COM_OBL_RC_ACT values with an action of their own; 0-3 end in Return here."""
 PX4_MODE_NAMES = {
     (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
     (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (5, 0): "ACRO",
@@ -991,31 +1036,78 @@ PX4_MODE_NAMES = {
 }
 
 
+# PX4 as it ships for the airframe this flavour emulates: SYS_AUTOSTART 2100 "Generic Standard
+# Plane" (ROMFS/px4fmu_common/init.d/airframes/2100_standard_plane), which sources
+# rc.fw_defaults; module defaults from the PARAM_DEFINE_* lines docs.px4.io's Parameter
+# Reference is generated from. Paths are in PX4/PX4-Autopilot (main).
+_PX4_FW = "ROMFS/px4fmu_common/init.d/rc.fw_defaults (sourced by airframe 2100)"
+_PX4_COMMANDER = "src/modules/commander/commander_params.c"
+_PX4_NAV = "src/modules/navigator"
+_PX4_FW_PERF = "src/modules/fw_pos_control (FW Performance, FW TECS)"
+PX4_PARAMS: dict[str, ParamSpec] = {
+    "MAV_SYS_ID": ParamSpec(INT32, 1, 254, IDENTITY, 1.0,
+                            "PX4 mavlink params: PARAM_DEFINE_INT32(MAV_SYS_ID, 1); the fleet "
+                            "gives each vehicle its mission sysid, one per SITL instance"),
+    "MAV_TYPE": ParamSpec(INT32, 0, 100, SHIPPED, 1.0,
+                          f"{_PX4_FW}: param set-default MAV_TYPE 1 (MAV_TYPE_FIXED_WING)"),
+    "SYS_AUTOSTART": ParamSpec(INT32, 0, 10**7, SHIPPED, 2100.0,
+                               "ROMFS/px4fmu_common/init.d/airframes/2100_standard_plane: the "
+                               "airframe emulated (module default 0: none chosen)"),
+    "COM_OF_LOSS_T": ParamSpec(REAL32, 0.0, 60.0, SHIPPED, 1.0,
+                               f"{_PX4_COMMANDER}: PARAM_DEFINE_FLOAT(COM_OF_LOSS_T, 1.0f)"),
+    # 6 Terminate and 7 Disarm are refused: a fleet vehicle has no flight termination or
+    # unpowered descent to fly.
+    "COM_OBL_RC_ACT": ParamSpec(INT32, 0, 5, SHIPPED, 0.0,
+                                f"{_PX4_COMMANDER}: PARAM_DEFINE_INT32(COM_OBL_RC_ACT, 0); 0 "
+                                "Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, "
+                                "6 Terminate, 7 Disarm"),
+    "MIS_TAKEOFF_ALT": ParamSpec(REAL32, 0.0, 10000.0, SHIPPED, 25.0,
+                                 f"{_PX4_FW}: param set-default MIS_TAKEOFF_ALT 25 (module "
+                                 f"default 2.5 m, {_PX4_NAV}/mission_params.c)"),
+    "RTL_RETURN_ALT": ParamSpec(REAL32, 0.0, 10000.0, SHIPPED, 100.0,
+                                f"{_PX4_FW}: param set-default RTL_RETURN_ALT 100 (module "
+                                f"default 60 m, {_PX4_NAV}/rtl_params.c)"),
+    "NAV_LOITER_RAD": ParamSpec(REAL32, 25.0, 100000.0, SHIPPED, ph.PX4_LOITER_RADIUS_M,
+                                f"{_PX4_NAV}/navigator_params.c: "
+                                "PARAM_DEFINE_FLOAT(NAV_LOITER_RAD, 80.0f)"),
+    "FW_AIRSPD_MIN": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 10.0,
+                               f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_AIRSPD_MIN, 10.0f); the "
+                               "fleet: [airframe] v_min_mps", _airframe("v_min_mps")),
+    "FW_AIRSPD_MAX": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 20.0,
+                               f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_AIRSPD_MAX, 20.0f); the "
+                               "fleet: [airframe] v_max_mps", _airframe("v_max_mps")),
+    "FW_AIRSPD_TRIM": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 15.0,
+                                f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_AIRSPD_TRIM, 15.0f); "
+                                "the fleet: the [[uav]] speed_mps", _cruise),
+    "FW_R_LIM": ParamSpec(REAL32, 1.0, 89.0, MISSION, 50.0,
+                          f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_R_LIM, 50.0f); the fleet: "
+                          "[airframe] bank_max_deg", _airframe("bank_max_rad", math.degrees)),
+    "FW_T_CLMB_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, 5.0,
+                               f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_T_CLMB_MAX, 5.0f); the "
+                               "fleet: [airframe] climb_rate_max_mps",
+                               _airframe("climb_rate_max_mps")),
+    "FW_T_SINK_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, 5.0,
+                               f"{_PX4_FW_PERF}: PARAM_DEFINE_FLOAT(FW_T_SINK_MAX, 5.0f); the "
+                               "fleet: [airframe] climb_rate_max_mps (one rate both ways)",
+                               _airframe("climb_rate_max_mps")),
+    "BAT1_N_CELLS": ParamSpec(INT32, 0, 16, SHIPPED, 0.0,
+                              "PX4 battery params: PARAM_DEFINE_INT32(BAT1_N_CELLS, 0) "
+                              "(Unknown); airframe 2100 does not set it"),
+    "SIM_SPEEDUP": ParamSpec(REAL32, 0.0, 1e6, SIM, None,
+                             "the fleet's own: PX4 SITL takes its speed factor from "
+                             "PX4_SIM_SPEED_FACTOR, not a parameter; ArduPilot SITL's name, "
+                             "so one PARAM_SET paces either flavour"),
+    "SIM_ACCEL_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, None,
+                               "the fleet's own (no upstream parameter): [airframe] "
+                               "accel_max_mps2", _airframe("accel_max_mps2")),
+}
+
+
 class Px4Autopilot(Autopilot):
     flavour = "px4"
     mav_autopilot = 12  # MAV_AUTOPILOT_PX4
     weapon_command = CMD_DO_SET_ACTUATOR
-
-    def make_params(self) -> list[Param]:
-        af = self.world.mission.airframe
-        return [
-            Param("MAV_SYS_ID", float(self.uav.sysid), INT32, 1, 254),
-            Param("MAV_TYPE", 1.0, INT32, 0, 100),
-            Param("SYS_AUTOSTART", 2100.0, INT32, 0, 10**7),
-            Param("COM_OF_LOSS_T", 1.0, REAL32, 0.0, 60.0),
-            Param("COM_OBL_RC_ACT", 5.0, INT32, 0, 7),
-            Param("MIS_TAKEOFF_ALT", 100.0, REAL32, 0.0, 10000.0),
-            Param("RTL_RETURN_ALT", 60.0, REAL32, 0.0, 10000.0),
-            Param("NAV_LOITER_RAD", ph.PX4_LOITER_RADIUS_M, REAL32, 25.0, 100000.0),
-            Param("FW_AIRSPD_MIN", af.v_min_mps, REAL32, 0.5, 2000.0),
-            Param("FW_AIRSPD_MAX", af.v_max_mps, REAL32, 0.5, 2000.0),
-            Param("FW_AIRSPD_TRIM", self.uav.speed_mps, REAL32, 0.5, 2000.0),
-            Param("FW_R_LIM", math.degrees(af.bank_max_rad), REAL32, 1.0, 89.0),
-            Param("FW_T_CLMB_MAX", af.climb_rate_max_mps, REAL32, 0.1, 1000.0),
-            Param("FW_T_SINK_MAX", af.climb_rate_max_mps, REAL32, 0.1, 1000.0),
-            Param("BAT1_N_CELLS", 3.0, INT32, 1, 16),
-            *self.common_sim_params(),
-        ]
+    param_specs = PX4_PARAMS
 
     def limit_params(self) -> dict[str, str]:
         return {"FW_AIRSPD_MIN": "v_min", "FW_AIRSPD_MAX": "v_max", "FW_AIRSPD_TRIM": "v_cruise",
@@ -1060,8 +1152,8 @@ class Px4Autopilot(Autopilot):
         if (main, sub) == (self.main, self.sub):
             return ACCEPTED
         if main == PX4_OFFBOARD:
-            if not self.setpoint_stream_ok() or self.pending_setpoint is None:
-                self.statustext("Offboard rejected: no setpoint stream", 4)
+            if not self.offboard_available() or self.pending_setpoint is None:
+                self.statustext("Switching to Offboard is currently not available", 2)
                 return TEMPORARILY_REJECTED
             self.main, self.sub = main, sub
             self.fly_target(self.pending_setpoint[1])
@@ -1134,24 +1226,41 @@ class Px4Autopilot(Autopilot):
         if self.main == PX4_OFFBOARD:
             self.fly_target(f)
 
+    def offboard_available(self) -> bool:
+        """PX4's offboard signal: a setpoint less than COM_OF_LOSS_T old. One is enough to
+        enter OFFBOARD (commander's offboardCheck has no hysteresis on the way in), so
+        MAVSDK's set-one-setpoint-then-start() works."""
+        return self.t_s - self.last_setpoint_s < self.params.get("COM_OF_LOSS_T")
+
     def tick_flavour(self, t_s: float) -> None:
-        if self.main != PX4_OFFBOARD:
+        if self.main != PX4_OFFBOARD or self.offboard_available():
             return
-        if t_s - self.last_setpoint_s > self.params.get("COM_OF_LOSS_T"):
-            action = int(self.params.get("COM_OBL_RC_ACT"))
-            if action == 3 and not self.state.on_ground[self.i]:
-                self.enter_rtl("offboard lost")
-                what = "Return"
-            elif action == 4:
-                self.enter_land_mode()
-                self.start_landing()
-                what = "Land"
-            else:
-                self.enter_hold("offboard lost")
-                what = "Hold"
-            self.pending_setpoint = None
-            self.statustext(f"Failsafe: offboard signal lost, activating {what}", 4)
-            self.world.event(self.i, "offboard_lost", {"action": what})
+        self.offboard_failsafe()
+
+    def offboard_failsafe(self) -> None:
+        """The COM_OBL_RC_ACT action, as PX4's failsafe (checkModeFallback) picks it for a
+        vehicle without manual control, which a fleet vehicle always is: Position (0),
+        Altitude (1) and Stabilized (2) need RC sticks, so they end in Return, like 3.
+
+        At once: a mode fallback has no COM_FAIL_ACT_T hold first. PX4 keeps OFFBOARD as
+        the intended mode and goes back to it when setpoints return; the fleet does not (a
+        ground station must switch it back, as it must after any other mode change)."""
+        action = int(self.params.get("COM_OBL_RC_ACT"))
+        on_ground = bool(self.state.on_ground[self.i])
+        if action == OBL_LAND and not on_ground:
+            self.enter_land_mode()
+            self.start_landing()
+            what = "Land"
+        elif action != OBL_HOLD and not on_ground:
+            self.enter_rtl("offboard lost")
+            what = "Return"
+        else:
+            self.enter_hold("offboard lost")
+            what = "Hold"
+        self.pending_setpoint = None
+        self.statustext(f"Failsafe activated: offboard signal lost, switching to {what}", 2)
+        self.world.event(self.i, "offboard_lost", {
+            "action": what, "last_setpoint_t_s": round(self.last_setpoint_s, 3)})
 
     def weapon_release(self, c: Command) -> bool:
         channel = self.world.mission.sim.weapon_channel
@@ -1171,35 +1280,87 @@ AP_MODE_NAMES = {
     0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB",
     7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 15: "GUIDED",
 }
+GCS_FS_OFF, GCS_FS_HB_AUTO = 0, 3  # FS_GCS_ENABL (1 and 2: on any heartbeat loss)
+FS_LONG_CONTINUE, FS_LONG_RTL, FS_LONG_GLIDE = 0, 1, 2  # FS_LONG_ACTN
 AP_COURSE_MODES = {AP_MANUAL, AP_STABILIZE, AP_TRAINING, AP_ACRO, AP_FBWA, AP_FBWB, AP_CRUISE,
                    AP_AUTOTUNE}
+
+
+# ArduPlane as it ships (Plane 4.5+ parameter names), from the defaults in the code that
+# generates ardupilot.org's Complete Parameter List. Paths are in ArduPilot/ardupilot.
+_AP_PARAMS = "ArduPlane/Parameters.cpp"
+_AP_CONFIG = "ArduPlane/config.h"
+ARDUPLANE_PARAMS: dict[str, ParamSpec] = {
+    "SYSID_THISMAV": ParamSpec(INT16, 1, 255, IDENTITY, 1.0,
+                               f"{_AP_PARAMS}: GSCALAR(sysid_this_mav, SYSID_THISMAV, "
+                               f"MAV_SYSTEM_ID), {_AP_CONFIG}: MAV_SYSTEM_ID 1; the fleet gives "
+                               "each vehicle its mission sysid"),
+    "SYSID_MYGCS": ParamSpec(INT16, 1, 255, SHIPPED, 255.0,
+                             f"{_AP_PARAMS}: GSCALAR(sysid_my_gcs, SYSID_MYGCS, 255)"),
+    "FS_GCS_ENABL": ParamSpec(INT8, 0, 3, SHIPPED, 0.0,
+                              f"{_AP_PARAMS}: GSCALAR(gcs_heartbeat_fs_enabled, FS_GCS_ENABL, "
+                              "GCS_FAILSAFE_OFF), ArduPlane/defines.h: GCS_FAILSAFE_OFF 0; "
+                              "1 Heartbeat, 2 Heartbeat and REMRSSI, 3 Heartbeat and AUTO"),
+    "FS_LONG_TIMEOUT": ParamSpec(REAL32, 1.0, 300.0, SHIPPED, 5.0,
+                                 f"{_AP_PARAMS}: GSCALAR(fs_timeout_long, FS_LONG_TIMEOUT, 5)"),
+    # 3 Parachute, 4 AUTO and 5 AUTOLAND are refused: no parachute, mission or landing
+    # sequence to fly here.
+    "FS_LONG_ACTN": ParamSpec(INT8, 0, 2, SHIPPED, 0.0,
+                              f"{_AP_PARAMS}: GSCALAR(fs_action_long, FS_LONG_ACTN, "
+                              "FS_ACTION_LONG_CONTINUE); 0 Continue, 1 ReturnToLaunch, "
+                              "2 Glide"),
+    "TKOFF_ALT": ParamSpec(INT16, 0, 10000, SHIPPED, 50.0,
+                           "ArduPlane/mode_takeoff.cpp: AP_GROUPINFO(ALT, 1, ModeTakeoff, "
+                           "target_alt, 50) (group TKOFF_)"),
+    "RTL_ALTITUDE": ParamSpec(REAL32, -1.0, 10000.0, SHIPPED, 100.0,
+                              f"{_AP_PARAMS}: GSCALAR(RTL_altitude, RTL_ALTITUDE, "
+                              f"ALT_HOLD_HOME), {_AP_CONFIG}: ALT_HOLD_HOME 100; -1 keeps the "
+                              "current altitude"),
+    "WP_LOITER_RAD": ParamSpec(INT16, -32767, 32767, SHIPPED, 60.0,
+                               f"{_AP_PARAMS}: ASCALAR(loiter_radius, WP_LOITER_RAD, "
+                               f"LOITER_RADIUS_DEFAULT), {_AP_CONFIG}: LOITER_RADIUS_DEFAULT 60"),
+    "AIRSPEED_MIN": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 9.0,
+                              f"{_AP_PARAMS}: ASCALAR(airspeed_min, AIRSPEED_MIN, "
+                              f"AIRSPEED_FBW_MIN), {_AP_CONFIG}: 9; the fleet: [airframe] "
+                              "v_min_mps", _airframe("v_min_mps")),
+    "AIRSPEED_MAX": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 22.0,
+                              f"{_AP_PARAMS}: ASCALAR(airspeed_max, AIRSPEED_MAX, "
+                              f"AIRSPEED_FBW_MAX), {_AP_CONFIG}: 22; the fleet: [airframe] "
+                              "v_max_mps", _airframe("v_max_mps")),
+    "AIRSPEED_CRUISE": ParamSpec(REAL32, 0.5, 2000.0, MISSION, 12.0,
+                                 f"{_AP_PARAMS}: ASCALAR(airspeed_cruise, AIRSPEED_CRUISE, "
+                                 f"AIRSPEED_CRUISE), {_AP_CONFIG}: 12; the fleet: the [[uav]] "
+                                 "speed_mps", _cruise),
+    "ROLL_LIMIT_DEG": ParamSpec(REAL32, 1.0, 89.0, MISSION, 45.0,
+                                f"{_AP_PARAMS}: ASCALAR(roll_limit, ROLL_LIMIT_DEG, "
+                                f"ROLL_LIMIT_DEG), {_AP_CONFIG}: 45; the fleet: [airframe] "
+                                "bank_max_deg", _airframe("bank_max_rad", math.degrees)),
+    "TECS_CLMB_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, 5.0,
+                               "libraries/AP_TECS/AP_TECS.cpp: AP_GROUPINFO(CLMB_MAX, 0, AP_TECS, "
+                               "_maxClimbRate, 5.0f); the fleet: [airframe] climb_rate_max_mps",
+                               _airframe("climb_rate_max_mps")),
+    "TECS_SINK_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, 5.0,
+                               "libraries/AP_TECS/AP_TECS.cpp: AP_GROUPINFO(SINK_MAX, 11, "
+                               "AP_TECS, _maxSinkRate, 5.0f); the fleet: [airframe] "
+                               "climb_rate_max_mps (one rate both ways)",
+                               _airframe("climb_rate_max_mps")),
+    "ARMING_CHECK": ParamSpec(INT32, 0, 2**31 - 1, SHIPPED, 1.0,
+                              "libraries/AP_Arming/AP_Arming.cpp: AP_GROUPINFO(CHECK, 8, "
+                              "AP_Arming, checks_to_perform, ARMING_CHECK_ALL) (1: all)"),
+    "SIM_SPEEDUP": ParamSpec(REAL32, 0.0, 1e6, SIM, 1.0,
+                             "libraries/SITL/SITL.cpp: AP_GROUPINFO(SPEEDUP, 52, SIM, speedup, "
+                             "1); sim_vehicle.py --speedup sets it, as the fleet's does"),
+    "SIM_ACCEL_MAX": ParamSpec(REAL32, 0.1, 1000.0, MISSION, None,
+                               "the fleet's own (no upstream parameter): [airframe] "
+                               "accel_max_mps2", _airframe("accel_max_mps2")),
+}
 
 
 class ArduPlaneAutopilot(Autopilot):
     flavour = "ardupilot"
     mav_autopilot = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
     weapon_command = CMD_DO_SET_SERVO
-
-    def make_params(self) -> list[Param]:
-        af = self.world.mission.airframe
-        return [
-            Param("SYSID_THISMAV", float(self.uav.sysid), INT16, 1, 255),
-            Param("SYSID_MYGCS", 255.0, INT16, 1, 255),
-            Param("FS_GCS_ENABL", 1.0, INT8, 0, 2),
-            Param("FS_LONG_TIMEOUT", 5.0, REAL32, 1.0, 300.0),
-            Param("FS_LONG_ACTN", 1.0, INT8, 0, 3),
-            Param("TKOFF_ALT", 50.0, INT16, 0, 10000),
-            Param("RTL_ALTITUDE", 100.0, REAL32, 0.0, 10000.0),
-            Param("WP_LOITER_RAD", 60.0, INT16, -32767, 32767),
-            Param("AIRSPEED_MIN", af.v_min_mps, REAL32, 0.5, 2000.0),
-            Param("AIRSPEED_MAX", af.v_max_mps, REAL32, 0.5, 2000.0),
-            Param("AIRSPEED_CRUISE", self.uav.speed_mps, REAL32, 0.5, 2000.0),
-            Param("ROLL_LIMIT_DEG", math.degrees(af.bank_max_rad), REAL32, 1.0, 89.0),
-            Param("TECS_CLMB_MAX", af.climb_rate_max_mps, REAL32, 0.1, 1000.0),
-            Param("TECS_SINK_MAX", af.climb_rate_max_mps, REAL32, 0.1, 1000.0),
-            Param("ARMING_CHECK", 1.0, INT32, 0, 2**31 - 1),
-            *self.common_sim_params(),
-        ]
+    param_specs = ARDUPLANE_PARAMS
 
     def limit_params(self) -> dict[str, str]:
         return {"AIRSPEED_MIN": "v_min", "AIRSPEED_MAX": "v_max", "AIRSPEED_CRUISE": "v_cruise",
@@ -1318,29 +1479,43 @@ class ArduPlaneAutopilot(Autopilot):
     def on_heartbeat(self, msg: Any) -> None:
         super().on_heartbeat(msg)
         if msg.get_srcSystem() == int(self.params.get("SYSID_MYGCS")) and self.gcs_failsafe:
-            self.gcs_failsafe = False
-            self.statustext("Failsafe. Long event off: reason=3", 4)
+            self.gcs_failsafe = False  # the mode is not given back (ArduPlane does not)
+            self.statustext("GCS Failsafe Cleared", 4)
             self.world.event(self.i, "gcs_failsafe_off", {})
 
     def tick_flavour(self, t_s: float) -> None:
-        if self.gcs_failsafe or not self.params.get("FS_GCS_ENABL"):
+        """ArduPlane's GCS failsafe (check_long_failsafe, failsafe_long_on_event): no
+        SYSID_MYGCS heartbeat for FS_LONG_TIMEOUT while armed and flying. Off as shipped
+        (FS_GCS_ENABL 0), so a ground station heartbeating at 1 Hz of wall time never trips
+        it however fast the fleet runs."""
+        enabled = int(self.params.get("FS_GCS_ENABL"))
+        if (self.gcs_failsafe or enabled == GCS_FS_OFF
+                or (enabled == GCS_FS_HB_AUTO and self.mode != AP_AUTO)):
             return
         last = self.gcs_heartbeat_s.get(int(self.params.get("SYSID_MYGCS")))
         if last is None or not self.armed or self.state.on_ground[self.i]:
             return
-        if t_s - last > self.params.get("FS_LONG_TIMEOUT"):
-            self.gcs_failsafe = True
-            action = int(self.params.get("FS_LONG_ACTN"))
-            self.statustext("Failsafe. Long event on: type=2/reason=3", 2)
-            if action == 2:
-                self.mode = AP_FBWA
-                self.state.command_course(self.i, float(self.state.theta_rad[self.i]))
-                what = "glide"
-            else:
-                self.enter_rtl("gcs failsafe")
-                what = "RTL"
-            self.statustext(f"GCS failsafe: {what}", 2)
-            self.world.event(self.i, "gcs_failsafe", {"action": what})
+        if t_s - last <= self.params.get("FS_LONG_TIMEOUT"):
+            return
+        action = int(self.params.get("FS_LONG_ACTN"))
+        if (self.mode == AP_TAKEOFF and self.state.mode[self.i] == ph.TAKEOFF
+                and action != FS_LONG_GLIDE):
+            return  # not in the initial climb: looked at again once it is done
+        self.gcs_failsafe = True
+        if self.mode == AP_RTL:
+            what = "continue"
+        elif action == FS_LONG_GLIDE:
+            self.mode = AP_FBWA  # ArduPlane before GLIDE mode: FBWA, wings level
+            self.state.command_course(self.i, float(self.state.theta_rad[self.i]))
+            self.flown = None
+            what = "glide"
+        elif self.mode in (AP_AUTO, AP_GUIDED) and action == FS_LONG_CONTINUE:
+            what = "continue"  # an auto mode carries on
+        else:
+            self.enter_rtl("gcs failsafe")
+            what = "RTL"
+        self.statustext(f"GCS Failsafe On: switched to {self.mode_name()}", 4)
+        self.world.event(self.i, "gcs_failsafe", {"action": what})
 
     def takeoff_done(self) -> None:
         self.hold_position()
