@@ -11,12 +11,22 @@ truncated frames, bad CRCs and unknown message ids are counted and dropped; a me
 another sysid is counted and dropped; with a signing key, commands and setpoints
 (``PROTECTED``) must carry a valid signature from that key with a fresh timestamp, others
 (heartbeats, requests) are accepted either way so telemetry keeps flowing.
+
+Signing follows :mod:`gcs_occupy.signing`, the ground station's rules exactly: the same key
+derivation (64 hex digits raw, else a passphrase), the same check, and timestamps that
+persist across restarts (role ``fleet``), so a command captured before a restart and
+replayed after it is refused (``rx_replay_rejected``).
+
+Bounded: a UDP link sends to at most :data:`UdpLink.MAX_PEERS` addresses (a peer silent for
+:data:`PEER_IDLE_S` is forgotten; ``rx_peers_refused`` counts datagrams from addresses beyond
+the cap, which are still read but get no output); a TCP link serves at most
+:data:`TcpLink.MAX_CLIENTS` ground stations (``tcp_clients_refused``) and drops output for a
+client whose unsent buffer exceeds :data:`TcpLink.MAX_BUFFER` (``tx_dropped_full``).
 """
 
 from __future__ import annotations
 
 import asyncio
-import hashlib
 import inspect
 import logging
 import socket
@@ -28,10 +38,16 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from gcs_occupy.signing import SignatureCheck, shared_state, signing_key, timestamp_now
+
 log = logging.getLogger(__name__)
 
+__all__ = ["Encoder", "Link", "Receiver", "TcpLink", "UdpLink", "signing_key"]
+
 MAX_DATAGRAM = 1200
-SIGNING_EPOCH_S = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count from here
+PEER_IDLE_S = 30.0
+"""Wall seconds after which a silent UDP peer (other than the link's own destination) is
+forgotten."""
 PROTECTED = frozenset({
     "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "SET_POSITION_TARGET_LOCAL_NED",
     "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "MISSION_COUNT", "MISSION_ITEM",
@@ -57,24 +73,6 @@ class _NullFile:
 
 
 _NULL = _NullFile()
-
-
-def signing_key(passphrase_or_key: str | bytes) -> bytes:
-    """The 32-byte key: sha256 of a passphrase (pymavlink/MAVProxy habit) or 64 hex digits."""
-    if isinstance(passphrase_or_key, bytes):
-        return passphrase_or_key if len(passphrase_or_key) == 32 else hashlib.sha256(
-            passphrase_or_key).digest()
-    text = passphrase_or_key
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    return hashlib.sha256(text.encode("utf-8")).digest()
-
-
-def signing_timestamp_now() -> int:
-    return int((time.time() - SIGNING_EPOCH_S) * 100_000)
 
 
 _HEADER = struct.Struct("<BBBBBBBHB")
@@ -140,11 +138,16 @@ class Encoder:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = signing_timestamp_now()
+            shared_state(key, "fleet").register(self.mav.signing)  # above the last run's
 
     def encode(self, name: str, fields: dict[str, Any]) -> bytes | None:
         mav = self.mav
-        if not self.signed:
+        if self.signed:
+            # Signing time follows the clock (pymavlink only adds 1 per frame).
+            now = timestamp_now()
+            if mav.signing.timestamp < now:
+                mav.signing.timestamp = now
+        else:
             layout = _LAYOUTS[name] if name in _LAYOUTS else _Layout.of(name)
             if layout is not None:
                 frame = self._fast(layout, fields)
@@ -202,7 +205,7 @@ class Receiver:
         self.deliver = deliver
         self.counters = counters
         self.key = key
-        self.stream_ts: dict[tuple[int, int, int], int] = {}
+        self.check = SignatureCheck(key, shared_state(key, "fleet")) if key is not None else None
         self._new_parser()
 
     def _new_parser(self) -> None:
@@ -257,30 +260,19 @@ class Receiver:
         self.deliver(index, msg)
 
     def _signature_ok(self, msg: Any) -> bool:
-        assert self.key is not None
-        c = self.counters
-        buf = bytes(msg.get_msgbuf())
-        if not msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED or len(buf) < 13:
-            c["rx_unsigned_rejected"] += 1
-            return False
-        sig = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
-        if sig != buf[-6:]:
-            c["rx_badsig_rejected"] += 1
-            return False
-        link_id = buf[-13]
-        lo, hi = struct.unpack("<IH", buf[-12:-6])
-        stamp = lo | (hi << 32)
-        stream = (link_id, msg.get_srcSystem(), msg.get_srcComponent())
-        last = self.stream_ts.get(stream)
-        if last is not None and stamp <= last:
-            c["rx_replay_rejected"] += 1
-            return False
-        if last is None and stamp + 60 * 100_000 < signing_timestamp_now():
-            c["rx_stale_signature_rejected"] += 1
-            return False
-        self.stream_ts[stream] = stamp
-        c["rx_signed_ok"] += 1
-        return True
+        assert self.check is not None
+        verdict = self.check.check(bytes(msg.get_msgbuf()), msg.get_header().incompat_flags,
+                                   msg.get_srcSystem(), msg.get_srcComponent())
+        self.counters[_VERDICT_COUNTER[verdict]] += 1
+        if verdict == "ok":
+            self.check.state.maybe_save()
+            return True
+        return False
+
+
+_VERDICT_COUNTER = {"ok": "rx_signed_ok", "unsigned": "rx_unsigned_rejected",
+                    "bad_signature": "rx_badsig_rejected", "replay": "rx_replay_rejected",
+                    "stale": "rx_stale_signature_rejected"}
 
 
 class DatagramBatcher:
@@ -324,6 +316,10 @@ class Link:
     def make_receiver(self) -> Receiver:
         return Receiver(self.link_sysids, self._deliver, self.counters, self.key)
 
+    def save_signing_state(self) -> None:
+        if self.key is not None:
+            shared_state(self.key, "fleet").save()
+
     def send_frame(self, frame: bytes) -> None:
         raise NotImplementedError
 
@@ -356,6 +352,7 @@ class UdpLink(Link):
         self.sock: socket.socket | None = None
         self.dest = (self.host, self.port)
         self.peers: dict[tuple[str, int], DatagramBatcher] = {}
+        self.peer_heard: dict[tuple[str, int], float] = {}  # wall time, for expiry
         self.receiver = self.make_receiver()
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -396,11 +393,26 @@ class UdpLink(Link):
                 self.counters["rx_errors"] += 1
                 break
             addr = (addr[0], addr[1])
-            if addr not in self.peers and len(self.peers) < self.MAX_PEERS:
-                self.peers[addr] = DatagramBatcher(self._sender(addr))
+            if addr not in self.peers:
+                self._new_peer(addr)
+            if addr in self.peers:
+                self.peer_heard[addr] = time.monotonic()
             self.receiver.feed(data)
         if self.on_input is not None:
             self.on_input()
+
+    def _new_peer(self, addr: tuple[str, int]) -> None:
+        if len(self.peers) >= self.MAX_PEERS:
+            cutoff = time.monotonic() - PEER_IDLE_S
+            for old in [p for p in self.peers if p != self.dest
+                        and self.peer_heard.get(p, 0.0) < cutoff]:
+                self.peers.pop(old)
+                self.peer_heard.pop(old, None)
+                self.counters["peers_expired"] += 1
+        if len(self.peers) < self.MAX_PEERS:
+            self.peers[addr] = DatagramBatcher(self._sender(addr))
+        else:
+            self.counters["rx_peers_refused"] += 1
 
     def send_frame(self, frame: bytes) -> None:
         self.counters["tx_msgs"] += 1
@@ -421,6 +433,7 @@ class UdpLink(Link):
                 self._loop.remove_reader(self.sock.fileno())
             self.sock.close()
             self.sock = None
+        self.save_signing_state()
 
     def connection_strings(self) -> tuple[str, str]:
         return f"udpin://{self.host}:{self.port}", f"udpin:{self.host}:{self.port}"
@@ -431,6 +444,7 @@ class TcpLink(Link):
 
     kind = "tcp"
     MAX_BUFFER = 1 << 20
+    MAX_CLIENTS = 8
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -444,6 +458,10 @@ class TcpLink(Link):
         self.port = int(sock.getsockname()[1])
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if len(self.clients) >= self.MAX_CLIENTS:
+            self.counters["tcp_clients_refused"] += 1
+            writer.close()
+            return
         task = asyncio.current_task()
         if task is not None:
             self.tasks.add(task)
@@ -496,6 +514,7 @@ class TcpLink(Link):
         if self.server is not None:
             await self.server.wait_closed()
             self.server = None
+        self.save_signing_state()
 
     def connection_strings(self) -> tuple[str, str]:
         return f"tcp://{self.host}:{self.port}", f"tcp:{self.host}:{self.port}"

@@ -212,7 +212,8 @@ async def test_signed_station_ignores_an_unsigned_vehicle() -> None:
         for _ in range(5):
             vehicle.heartbeat(("127.0.0.1", link.local_port))  # type: ignore[attr-defined]
         assert await gcs.wait_for_vehicles(1, timeout_s=0.5) == []
-        assert gcs.counters["bad_frames"] >= 5
+        counts = gcs.trust_counters()
+        assert counts["signing_unsigned_rejected"] >= 5 and counts["signed_ok"] == 0
     finally:
         await gcs.close()
         transport.close()

@@ -185,6 +185,11 @@ def gps_healthy(msg: Any) -> bool:
     return bool(bits & msg.onboard_control_sensors_health & SENSOR_GPS)
 
 
+def gps_fix_type(msg: Any) -> int:
+    """GPS_RAW_INT: the fix type (0-1 none, 2 2D, 3 3D, 4+ DGPS/RTK)."""
+    return int(msg.fix_type)
+
+
 @dataclass(frozen=True)
 class RefereeMessage:
     """A NAMED_VALUE_INT from the fleet's referee component (gcs_occupy.protocol): a step

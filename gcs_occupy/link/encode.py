@@ -99,6 +99,11 @@ def message_interval(target: int, message_id: int, rate_hz: float) -> Outbound:
     return command_long(target, CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
 
 
+def timesync_request(ts1_ns: int) -> Outbound:
+    """TIMESYNC asking for an answer (``tc1`` 0); the answer echoes ``ts1`` back."""
+    return Outbound("TIMESYNC", {"tc1": 0, "ts1": int(ts1_ns)})
+
+
 def param_set_real(target: int, name: str, value: float) -> Outbound:
     """PARAM_SET of a REAL32 parameter (answered by PARAM_VALUE)."""
     return Outbound("PARAM_SET", {

@@ -7,6 +7,12 @@ the transponder plugin (ADSB_VEHICLE). Telemetry arrives from MAVSDK's subscript
 turned into the same SI :class:`~.station.VehicleSnapshot` by :mod:`.convert`.
 
 MAVSDK drives PX4 only here: it maps ArduPlane GUIDED to a mode it reports as UNKNOWN.
+
+Health is MAVSDK's own: ``gps_ok`` is ``health.is_global_position_ok`` (SYS_STATUS's GPS bits,
+as MAVSDK reads them) and, once GPS info has arrived, a 3D fix; ``mode`` is its flight mode.
+``link_ok`` follows any telemetry update. Over a UDP link with a tlog relay, the relay sees
+every frame, so loss comes from sequence gaps as in the pymavlink station (:mod:`.quality`);
+over TCP (no relay) the loss is not known.
 """
 
 from __future__ import annotations
@@ -25,8 +31,10 @@ from . import convert
 from .convert import Position, referee_message
 from .encode import Guidance
 from .flavour import PX4
+from .quality import LINK_DEGRADED, LINK_LOST, LINK_OK, LinkQuality, loss_pct
 from .relay import TlogRelay
 from .station import (
+    GPS_FIX_3D,
     LINK_LOST_S,
     CommandDenied,
     CommandTimeout,
@@ -86,6 +94,11 @@ class MavsdkVehicle:
         self.mode = "UNKNOWN"
         self.landed_state = 0
         self.last_update_t = station.clock.now()  # discovery counts as hearing from it
+        self.position_t = -math.inf
+        self.global_position_ok = False  # MAVSDK health; False until it says otherwise
+        self.fix_type: int | None = None
+        self.quality = LinkQuality()  # fed by the tlog relay, when there is one
+        self.relayed = False
         self.setpoint: Guidance | None = None
         self.last_setpoint_t = -math.inf
         self.guided = False
@@ -121,6 +134,8 @@ class MavsdkVehicle:
             ("subscribe_flight_mode", self._on_flight_mode),
             ("subscribe_landed_state", self._on_landed),
             ("subscribe_status_text", self._on_status_text),
+            ("subscribe_health", self._on_health),
+            ("subscribe_gps_info", self._on_gps_info),
         ]
         for name, handler in subscriptions:
             self._tasks.append(asyncio.create_task(
@@ -162,6 +177,7 @@ class MavsdkVehicle:
         north, east, down = self._velocity_ned
         self.position = convert.position_from_geodetic(
             self.station.origin, self.station.clock.now(), *self._geo, north, east, down, None)
+        self.position_t = self.station.clock.now()
         self._touch()
 
     def _on_position_velocity(self, pv: Any) -> None:
@@ -181,6 +197,35 @@ class MavsdkVehicle:
 
     def _on_flight_mode(self, mode: Any) -> None:
         self.mode = getattr(mode, "name", str(mode))
+        self._touch()
+
+    @property
+    def gps_ok(self) -> bool:
+        return self.global_position_ok and (self.fix_type is None
+                                            or self.fix_type >= GPS_FIX_3D)
+
+    def _on_health(self, health: Any) -> None:
+        was = self.gps_ok
+        self.global_position_ok = bool(health.is_global_position_ok)
+        self._gps_changed(was)
+        self._touch()
+
+    def _on_gps_info(self, info: Any) -> None:
+        was = self.gps_ok
+        fix = getattr(info.fix_type, "value", info.fix_type)
+        self.fix_type = int(fix)
+        self._gps_changed(was)
+
+    def _gps_changed(self, was: bool) -> None:
+        if self.gps_ok != was:
+            self.station.event("gps_health", self.sysid, healthy=self.gps_ok,
+                               sensor_healthy=self.global_position_ok, fix_type=self.fix_type)
+
+    @property
+    def link_quality(self) -> str:
+        if not self.link_ok:
+            return LINK_LOST
+        return LINK_DEGRADED if self.quality.degraded else LINK_OK
 
     def _on_landed(self, state: Any) -> None:
         self.landed_state = int(state)
@@ -203,9 +248,13 @@ class MavsdkVehicle:
         now = self.station.clock.now()
         return VehicleSnapshot(
             sysid=self.sysid, flavour=self.flavour, mode=self.mode, armed=self.armed,
+            # MAVSDK does not expose heartbeats: any update stands for one.
             link_ok=self.link_ok, heartbeat_age_s=now - self.last_update_t,
-            position=self.position, gps_ok=True, landed_state=self.landed_state,
+            position=self.position, gps_ok=self.gps_ok, landed_state=self.landed_state,
             guided=self.guided, setpoint_age_s=now - self.last_setpoint_t,
+            link_age_s=now - self.last_update_t, link_quality=self.link_quality,
+            loss_pct=loss_pct(self.quality.loss(now)) if self.relayed else None,
+            fix_age_s=now - self.position_t, fix_type=self.fix_type,
         )
 
     # -- commands ---------------------------------------------------------------------
@@ -339,7 +388,14 @@ class MavsdkStation:
         return target
 
     def _from_relay(self, msg: Any) -> None:
-        """Judgements the relay saw (MAVSDK itself drops NAMED_VALUE_INT)."""
+        """Judgements the relay saw (MAVSDK itself drops NAMED_VALUE_INT), and every
+        vehicle frame's sequence number (the link's loss)."""
+        if msg.get_srcComponent() == 1:
+            vehicle = self._vehicles.get(msg.get_srcSystem())
+            if vehicle is not None:
+                vehicle.relayed = True
+                vehicle.quality.note(msg.get_seq(), self.clock.now())
+            return
         ref = referee_message(msg)
         if ref is not None and ref.judgement is not None and ref.sysid in self._vehicles:
             self.on_judgement(ref.sysid, ref.judgement, ref.t_s, ref.value)
@@ -353,8 +409,18 @@ class MavsdkStation:
             for vehicle in self._vehicles.values():
                 if vehicle.link_ok and now - vehicle.last_update_t > LINK_LOST_S:
                     vehicle.link_ok = False
+                    vehicle.quality.reset()
                     self.event("link_lost", vehicle.sysid)
+                    continue
+                changed = vehicle.quality.update(now) if vehicle.link_ok else None
+                if changed is not None:
+                    self.event("link_degraded" if changed else "link_recovered", vehicle.sysid,
+                               loss_pct=loss_pct(vehicle.quality.loss(now)))
             await self.clock.sleep(0.25)
+
+    def trust_counters(self) -> dict[str, int]:
+        """MAVSDK refuses and drops inside itself; only the failed setpoints are known."""
+        return {"setpoints_failed": self.counters_failed}
 
     async def wait_for_vehicles(self, count: int, timeout_s: float) -> list[int]:
         from mavsdk.vehicle import Vehicle

@@ -6,19 +6,44 @@ blocking call: bytes arrive through datagram/stream callbacks, are parsed by pym
 dispatched by message name through one table; a handler's exception is logged, never
 fatal. Raw fields become SI in :mod:`.convert`; outbound messages are built as data in
 :mod:`.encode` and packed here. The ground station is system 255, component 190.
+
+What is believed, and from whom:
+
+* **Identity**: a sysid belongs to the transport and peer address its first HEARTBEAT (from
+  component 1) came from. Anything else claiming that sysid is a ``sysid_conflict`` (one
+  event per source, ``sysid_conflicts`` / ``sysid_conflict_msgs`` counted) and ignored: it
+  never moves the vehicle's state, never answers its commands. Lockstep step marks are taken
+  from one source per transport (the first; ``marks_rejected``).
+* **Commands** complete only on a COMMAND_ACK from the vehicle's component 1 addressed to us
+  (target 255/190, or 255/0, or 0/0 from senders that leave the fields empty;
+  ``acks_not_for_us``).
+* **Signing** (with a key): every frame must be signed with it and newer than the last of its
+  stream; refusals are counted by reason (:mod:`gcs_occupy.signing`), and the timestamps
+  persist across restarts.
+* **Link health**: ``link_ok`` follows the last frame of *any* kind from the vehicle
+  (component 1): lost after :data:`LINK_LOST_S` of silence, so a vehicle whose heartbeats
+  are dropped but whose telemetry arrives is never lost. ``link_quality`` is ``degraded``
+  when sequence gaps show more than 5 % loss (:mod:`.quality`); ``latency_s`` is half the
+  TIMESYNC round trip, on our clock.
+* **GPS health**: ``gps_ok`` needs SYS_STATUS's GPS bit present, enabled and healthy and the
+  last GPS_RAW_INT's fix type at least 3D; every fix carries its age (``fix_age_s``).
+
+Bounded: each transport remembers at most ``transport.MAX_PEERS`` unpinned peers (one
+parser each, freed with the peer); TCP writes beyond ``transport.MAX_WRITE_BUFFER`` unsent
+bytes are dropped and counted. :meth:`GroundStation.trust_counters` gathers every counter.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import hashlib
 import logging
 import math
 import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -26,6 +51,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ..clock import AnyClock
 from ..mission import Origin
 from ..protocol import REFEREE_COMPID, Judgement
+from ..signing import REJECT_REASONS, SignatureCheck, SigningState, signing_key
+from ..signing import timestamp_now as _signing_now
 from . import encode
 from .convert import (
     LANDED_IN_AIR,
@@ -34,6 +61,7 @@ from .convert import (
     Position,
     Track,
     fix_from_global,
+    gps_fix_type,
     gps_healthy,
     positions_from_fixes,
     referee_message,
@@ -53,6 +81,7 @@ from .flavour import (
     mode_name,
     mode_request,
 )
+from .quality import LINK_DEGRADED, LINK_LOST, LINK_OK, LinkQuality, loss_pct
 from .transport import LinkUrl, Peer, Transport, make_transport, parse_link_url
 
 log = logging.getLogger(__name__)
@@ -63,11 +92,16 @@ RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUP
                 4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
 # Telemetry the planner needs, and at what rate (Hz of mission time).
 # GLOBAL_POSITION_INT, LOCAL_POSITION_NED (float velocity), SYS_STATUS, EXTENDED_SYS_STATE,
-# ADSB_VEHICLE.
-STREAMS_HZ = {33: 10.0, 32: 10.0, 1: 1.0, 245: 1.0, 246: 2.0,
+# ADSB_VEHICLE, GPS_RAW_INT (fix type).
+STREAMS_HZ = {33: 10.0, 32: 10.0, 1: 1.0, 245: 1.0, 246: 2.0, 24: 1.0,
               # ... and less of what we only log: ATTITUDE, VFR_HUD, POSITION_TARGET_*.
               30: 2.0, 74: 2.0, 85: 1.0, 87: 1.0}
 VELOCITY_FRESH_S = 1.0
+GPS_FIX_3D = 3
+TIMESYNC_EVERY_S = 2.0
+"""Mission seconds between two TIMESYNC requests to each vehicle (the latency probe)."""
+MAX_CONFLICT_SOURCES = 256
+"""Distinct conflicting sources reported (each once); beyond, only counted."""
 EventSink = Callable[[dict[str, Any]], None]
 TrackSink = Callable[[Track, int], None]
 JudgementSink = Callable[[int, Judgement, float, int], None]
@@ -94,14 +128,9 @@ class CommandTimeout(CommandError):
     """No COMMAND_ACK after every retry."""
 
 
-def signing_key(passphrase: str) -> bytes:
-    """The 32-byte MAVLink 2 signing key of a passphrase (MAVProxy's convention)."""
-    return hashlib.sha256(passphrase.encode("utf-8")).digest()
-
-
-def _signing_timestamp() -> int:
-    # 10 microsecond units since 2015-01-01, as the MAVLink 2 signing spec says.
-    return int((time.time() - 1420070400) * 1e5)
+__all__ = ["GCS_COMPID", "GCS_SYSID", "LINK_LOST_S", "CommandDenied", "CommandError",
+           "CommandTimeout", "CommandUnsupported", "GroundStation", "MavlinkVehicle",
+           "VehicleSnapshot", "signing_key"]
 
 
 @dataclass
@@ -119,6 +148,18 @@ class VehicleSnapshot:
     landed_state: int
     guided: bool
     setpoint_age_s: float
+    link_age_s: float = math.inf
+    """Mission seconds since the last frame of any kind from the vehicle (component 1)."""
+    link_quality: str = LINK_OK
+    """``ok``, ``degraded`` (sequence gaps show > 5 % loss) or ``lost`` (silent)."""
+    loss_pct: float | None = None
+    """Frames lost over the last few seconds, from sequence gaps (None: too few to say)."""
+    latency_s: float | None = None
+    """Half the TIMESYNC round trip in mission seconds (None: not measured)."""
+    fix_age_s: float = math.inf
+    """Mission seconds since ``position`` arrived."""
+    fix_type: int | None = None
+    """GPS_RAW_INT's fix type (3 = 3D), None when none was received."""
 
     @property
     def airborne(self) -> bool:
@@ -147,9 +188,12 @@ class MavlinkVehicle:
     base_mode: int = 0
     custom_mode: int = 0
     last_heartbeat_t: float = -math.inf
+    last_heard_t: float = -math.inf  # any frame from component 1
     fix: Fix | None = None
+    fix_t: float = -math.inf
     converted: tuple[Fix, Position | None] | None = None
-    gps_ok: bool = True
+    gps_health_ok: bool = True  # SYS_STATUS
+    fix_type: int | None = None  # GPS_RAW_INT
     landed_state: int = 0
     velocity_ned_mps: tuple[float, float, float] | None = None
     velocity_t: float = -math.inf
@@ -160,6 +204,9 @@ class MavlinkVehicle:
     last_setpoint_t: float = -math.inf
     statustexts: list[str] = field(default_factory=list)
     ack_results: Counter[str] = field(default_factory=Counter)
+    quality: LinkQuality = field(default_factory=LinkQuality)
+    rtt_s: float | None = None
+    timesync_sent: dict[int, float] = field(default_factory=dict)  # ts1 -> our send time
 
     # -- state ------------------------------------------------------------------------
     @property
@@ -179,6 +226,17 @@ class MavlinkVehicle:
     def mode(self) -> str:
         return mode_name(self.flavour, self.base_mode, self.custom_mode)
 
+    @property
+    def gps_ok(self) -> bool:
+        """GPS healthy (SYS_STATUS) and, once GPS_RAW_INT has been heard, a 3D fix."""
+        return self.gps_health_ok and (self.fix_type is None or self.fix_type >= GPS_FIX_3D)
+
+    @property
+    def link_quality(self) -> str:
+        if not self.link_ok:
+            return LINK_LOST
+        return LINK_DEGRADED if self.quality.degraded else LINK_OK
+
     def snapshot(self) -> VehicleSnapshot:
         now = self.station.clock.now()
         mode = self.mode
@@ -187,6 +245,10 @@ class MavlinkVehicle:
             self.link_ok, now - self.last_heartbeat_t, self.position, self.gps_ok,
             self.landed_state, mode == guided_mode_name(self.flavour),
             now - self.last_setpoint_t,
+            link_age_s=now - self.last_heard_t, link_quality=self.link_quality,
+            loss_pct=loss_pct(self.quality.loss(now)),
+            latency_s=None if self.rtt_s is None else self.rtt_s / 2.0,
+            fix_age_s=now - self.fix_t, fix_type=self.fix_type,
         )
 
     # -- commands ---------------------------------------------------------------------
@@ -264,7 +326,11 @@ class GroundStation:
         on_track: TrackSink | None = None,
         tlog: Callable[[bytes], None] | None = None,
         on_judgement: JudgementSink | None = None,
+        signing_state_dir: Path | None = None,
     ) -> None:
+        """``signing_passphrase``: a passphrase or 64 hex digits (:func:`signing_key`);
+        ``signing_state_dir``: where its timestamps persist (default: the user's state
+        directory, :func:`gcs_occupy.signing.state_dir`)."""
         self.origin = origin
         self.clock = clock
         self.setpoint_rate_hz = setpoint_rate_hz
@@ -272,9 +338,18 @@ class GroundStation:
         self.on_track = on_track or (lambda track, sysid: None)
         self.tlog = tlog
         self.key = signing_key(signing_passphrase) if signing_passphrase else None
+        self.signing_state: SigningState | None = None
+        self.signature_check: SignatureCheck | None = None
+        if self.key is not None:
+            self.signing_state = SigningState.for_key(self.key, "gcs", signing_state_dir)
+            self.signature_check = SignatureCheck(self.key, self.signing_state)
         self.transports: list[Transport] = []
         self._senders: dict[int, Any] = {}  # id(transport) -> pymavlink MAVLink (seq, signing)
+        # (id(transport), peer) -> parser; freed with the peer (transport.on_forget)
         self._parsers: dict[tuple[int, Peer], Any] = {}
+        self._conflicts: set[tuple[int, int, Peer]] = set()  # (sysid, id(transport), peer)
+        self._mark_source: dict[int, tuple[Peer, int]] = {}  # id(transport) -> (peer, sysid)
+        self._timesync_seq = 0
         self.vehicles: dict[int, MavlinkVehicle] = {}
         self.first_setpoint_t: dict[int, float] = {}
         self._pending: dict[tuple[int, int], list[_Pending]] = {}
@@ -296,17 +371,25 @@ class GroundStation:
             "SYS_STATUS": self._on_sys_status,
             "EXTENDED_SYS_STATE": self._on_extended_sys_state,
             "STATUSTEXT": self._on_statustext,
+            "GPS_RAW_INT": self._on_gps_raw,
+            "TIMESYNC": self._on_timesync,
         }
 
     # -- set-up -----------------------------------------------------------------------
-    def _mav(self) -> Any:
+    def _sender(self) -> Any:
         mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
-        mav.robust_parsing = True
-        if self.key is not None:
+        if self.key is not None and self.signing_state is not None:
             mav.signing.secret_key = self.key
             mav.signing.sign_outgoing = True
             mav.signing.link_id = len(self._senders) % 256
-            mav.signing.timestamp = _signing_timestamp()
+            self.signing_state.register(mav.signing)  # above the last run's timestamps
+        return mav
+
+    @staticmethod
+    def _parser() -> Any:
+        # Keyless: signatures are checked in _dispatch, by reason (gcs_occupy.signing).
+        mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
+        mav.robust_parsing = True
         return mav
 
     async def add_link(self, url: str | LinkUrl) -> Transport:
@@ -316,8 +399,12 @@ class GroundStation:
         def receive(data: bytes, peer: Peer) -> None:
             self._receive(transport, data, peer)
 
+        def forget(peer: Peer) -> None:
+            self._parsers.pop((id(transport), peer), None)
+
         transport.receiver = receive
-        self._senders[id(transport)] = self._mav()
+        transport.on_forget = forget
+        self._senders[id(transport)] = self._sender()
         await transport.open()
         self.transports.append(transport)
         return transport
@@ -341,6 +428,8 @@ class GroundStation:
                 await task
         for transport in self.transports:
             await transport.close()
+        if self.signing_state is not None:
+            self.signing_state.save()
         for pending in self._pending.values():
             for p in pending:
                 if not p.future.done():
@@ -358,6 +447,10 @@ class GroundStation:
     # -- sending ----------------------------------------------------------------------
     def send(self, message: Outbound, transport: Transport, peer: Peer | None = None) -> None:
         mav = self._senders[id(transport)]
+        if self.key is not None:
+            # Signing time follows the clock (pymavlink only adds 1 per frame), so a
+            # receiver that meets us later finds our stream fresh.
+            mav.signing.timestamp = max(mav.signing.timestamp, _signing_now())
         try:
             msg = getattr(mav, message.name.lower() + "_encode")(**message.fields)
             data = msg.pack(mav)
@@ -435,9 +528,27 @@ class GroundStation:
 
     # -- loops ------------------------------------------------------------------------
     async def _heartbeat_loop(self) -> None:
+        beats = 0
         while True:
             self.broadcast(encode.heartbeat_gcs())
+            if beats % round(TIMESYNC_EVERY_S) == 0:
+                self._probe_latency()
+            beats += 1
             await self.clock.sleep(1.0)
+
+    def _probe_latency(self) -> None:
+        """TIMESYNC to each live vehicle; its answer echoes ``ts1`` (our stamp) back."""
+        now = self.clock.now()
+        for vehicle in self.vehicles.values():
+            if not vehicle.link_ok:
+                continue
+            self._timesync_seq += 1
+            ts1 = max(1, round(now * 1e9)) + self._timesync_seq  # unique, never 0
+            sent = vehicle.timesync_sent
+            sent[ts1] = now
+            while len(sent) > 8:  # unanswered probes (lost on the way) are forgotten
+                del sent[next(iter(sent))]
+            vehicle.send(encode.timesync_request(ts1))
 
     def set_setpoints(self, pairs: list[tuple[MavlinkVehicle, Guidance]]) -> None:
         """New setpoints: sent at once (no wait for the stream's next tick), then streamed."""
@@ -502,20 +613,34 @@ class GroundStation:
 
     async def _watchdog_loop(self) -> None:
         while True:
-            now = self.clock.now()
-            for vehicle in self.vehicles.values():
-                lost = now - vehicle.last_heartbeat_t > LINK_LOST_S
-                if lost and vehicle.link_ok:
-                    vehicle.link_ok = False
-                    self._event("link_lost", vehicle.sysid,
-                                silent_s=round(now - vehicle.last_heartbeat_t, 2))
+            self.check_links(self.clock.now())
+            for transport in self.transports:
+                transport.expire_idle()
+            if self.signing_state is not None:
+                self.signing_state.maybe_save()
             await self.clock.sleep(0.25)
+
+    def check_links(self, now: float) -> None:
+        """Lost after ``LINK_LOST_S`` without any frame; degraded / recovered from loss."""
+        for vehicle in self.vehicles.values():
+            silent_s = now - vehicle.last_heard_t
+            if vehicle.link_ok and silent_s > LINK_LOST_S:
+                vehicle.link_ok = False
+                vehicle.quality.reset()
+                self._event("link_lost", vehicle.sysid, silent_s=round(silent_s, 2))
+                continue
+            if not vehicle.link_ok:
+                continue
+            changed = vehicle.quality.update(now)
+            if changed is not None:
+                self._event("link_degraded" if changed else "link_recovered", vehicle.sysid,
+                            loss_pct=loss_pct(vehicle.quality.loss(now)))
 
     # -- receiving --------------------------------------------------------------------
     def _receive(self, transport: Transport, data: bytes, peer: Peer) -> None:
         parser = self._parsers.get((id(transport), peer))
         if parser is None:
-            parser = self._parsers[(id(transport), peer)] = self._mav()
+            parser = self._parsers[(id(transport), peer)] = self._parser()
         try:
             messages = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed frames despite robust mode
@@ -529,14 +654,30 @@ class GroundStation:
         if name == "BAD_DATA":
             self.counters["bad_frames"] += 1
             return
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        check = self.signature_check
+        if check is not None:
+            verdict = check.check(bytes(msg.get_msgbuf()), msg.get_header().incompat_flags,
+                                  sysid, compid)
+            if verdict != "ok":
+                return  # counted by reason in check.counts
         if self.tlog is not None:
             self.tlog(bytes(msg.get_msgbuf()))
         self.counters["received"] += 1
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is not None:
+            if vehicle.transport is not transport or vehicle.peer != peer:
+                self._conflict(vehicle, transport, peer)
+                return
+            if compid == 1:
+                vehicle.last_heard_t = now = self.clock.now()
+                vehicle.quality.note(msg.get_seq(), now)
+                if not vehicle.link_ok:
+                    vehicle.link_ok = True
+                    self._event("link_regained", sysid)
         if compid == REFEREE_COMPID and name == "NAMED_VALUE_INT":
             self._on_referee(msg, sysid, transport, peer)
             return
-        vehicle = self.vehicles.get(sysid)
         if vehicle is None and name == "HEARTBEAT" and compid == 1:
             vehicle = self._discover(msg, sysid, transport, peer)
         handler = self._handlers.get(name)
@@ -563,12 +704,31 @@ class GroundStation:
                             type=int(msg.type))
             return None
         vehicle = MavlinkVehicle(self, sysid, transport, peer, flavour)
+        vehicle.last_heard_t = self.clock.now()
+        vehicle.quality.note(msg.get_seq(), vehicle.last_heard_t)
         self.vehicles[sysid] = vehicle
-        self._event("vehicle_discovered", sysid, flavour=flavour, link=str(transport.url))
+        transport.pin(peer)  # bound: never forgotten, and where broadcasts go
+        self._event("vehicle_discovered", sysid, flavour=flavour, link=str(transport.url),
+                    peer=_peer_text(peer))
         self.discovered.set()
         for message_id, rate_hz in STREAMS_HZ.items():
             vehicle.send(encode.message_interval(sysid, message_id, rate_hz))
         return vehicle
+
+    def _conflict(self, vehicle: MavlinkVehicle, transport: Transport, peer: Peer) -> None:
+        """A second source claims ``vehicle``'s sysid: reported once, then only counted."""
+        self.counters["sysid_conflict_msgs"] += 1
+        source = (vehicle.sysid, id(transport), peer)
+        if source in self._conflicts or len(self._conflicts) >= MAX_CONFLICT_SOURCES:
+            return
+        self._conflicts.add(source)
+        self.counters["sysid_conflicts"] += 1
+        self._event("sysid_conflict", vehicle.sysid, link=str(transport.url),
+                    peer=_peer_text(peer), bound_link=str(vehicle.transport.url),
+                    bound_peer=_peer_text(vehicle.peer))
+        log.warning("system %d claimed from %s on %s, but it is bound to %s on %s: ignored",
+                    vehicle.sysid, _peer_text(peer), transport.url, _peer_text(vehicle.peer),
+                    vehicle.transport.url)
 
     def _on_referee(self, msg: Any, sysid: int, transport: Transport, peer: Peer) -> None:
         """The fleet's control plane: step marks and judgements (gcs_occupy.protocol)."""
@@ -578,6 +738,12 @@ class GroundStation:
             return
         if ref.judgement is None:
             key = id(transport)
+            # One source of marks per transport: the first (the fleet marks from the same
+            # socket as its telemetry); a stranger's marks must not move our clock.
+            source = self._mark_source.setdefault(key, (peer, sysid))
+            if source != (peer, sysid):
+                self.counters["marks_rejected"] += 1
+                return
             if ref.t_s >= self.marks.get(key, -1.0):
                 self.marks[key] = ref.t_s
                 self.marked.set()
@@ -595,9 +761,6 @@ class GroundStation:
             return
         vehicle.base_mode, vehicle.custom_mode = int(msg.base_mode), int(msg.custom_mode)
         vehicle.last_heartbeat_t = self.clock.now()
-        if not vehicle.link_ok:
-            vehicle.link_ok = True
-            self._event("link_regained", vehicle.sysid)
 
     def _on_global_position(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                             ) -> None:
@@ -606,6 +769,7 @@ class GroundStation:
             fix = fix_from_global(msg, vehicle.velocity_ned_mps if fresh else None)
             if fix is not None:
                 vehicle.fix = fix  # converted to the planning frame when read, in bulk
+                vehicle.fix_t = self.clock.now()
 
     def _on_local_position(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                            ) -> None:
@@ -617,6 +781,10 @@ class GroundStation:
 
     def _on_command_ack(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
         if vehicle is None:
+            return
+        target = (int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0)))
+        if compid != 1 or target not in ACK_TARGETS:
+            self.counters["acks_not_for_us"] += 1
             return
         result = int(msg.result)
         vehicle.ack_results[RESULT_NAMES.get(result, str(result))] += 1
@@ -636,10 +804,30 @@ class GroundStation:
 
     def _on_sys_status(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
         if vehicle is not None and compid == 1:
-            healthy = gps_healthy(msg)
-            if healthy != vehicle.gps_ok:
-                self._event("gps_health", vehicle.sysid, healthy=healthy)
-            vehicle.gps_ok = healthy
+            was = vehicle.gps_ok
+            vehicle.gps_health_ok = gps_healthy(msg)
+            self._gps_changed(vehicle, was)
+
+    def _on_gps_raw(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
+        if vehicle is not None and compid == 1:
+            was = vehicle.gps_ok
+            vehicle.fix_type = gps_fix_type(msg)
+            self._gps_changed(vehicle, was)
+
+    def _gps_changed(self, vehicle: MavlinkVehicle, was: bool) -> None:
+        if vehicle.gps_ok != was:
+            self._event("gps_health", vehicle.sysid, healthy=vehicle.gps_ok,
+                        sensor_healthy=vehicle.gps_health_ok, fix_type=vehicle.fix_type)
+
+    def _on_timesync(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
+        """An answer to our probe (``tc1`` set, ``ts1`` one of ours): the round trip."""
+        if vehicle is None or compid != 1 or int(msg.tc1) == 0:
+            return
+        sent_t = vehicle.timesync_sent.pop(int(msg.ts1), None)
+        if sent_t is None:
+            return
+        rtt = max(0.0, self.clock.now() - sent_t)
+        vehicle.rtt_s = rtt if vehicle.rtt_s is None else 0.7 * vehicle.rtt_s + 0.3 * rtt
 
     def _on_extended_sys_state(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                                ) -> None:
@@ -658,3 +846,28 @@ class GroundStation:
     def _event(self, kind: str, sysid: int, **fields: Any) -> None:
         self.on_event({"t_s": round(self.clock.now(), 3), "event": kind, "sysid": sysid,
                        **fields})
+
+    # -- figures ----------------------------------------------------------------------
+    def trust_counters(self) -> dict[str, int]:
+        """What was refused or dropped, by reason (for the report and the dashboard)."""
+        c = self.counters
+        out = {name: int(c[name]) for name in TRUST_COUNTERS}
+        check = self.signature_check
+        out["signed_ok"] = check.counts["ok"] if check is not None else 0
+        for reason in REJECT_REASONS:
+            out[f"signing_{reason}_rejected"] = check.counts[reason] if check else 0
+        for name in TRANSPORT_COUNTERS:
+            out[name] = sum(int(t.counters[name]) for t in self.transports)
+        out["parsers"] = len(self._parsers)
+        return out
+
+
+def _peer_text(peer: Peer) -> str:
+    return f"{peer[0]}:{peer[1]}"
+
+
+ACK_TARGETS = frozenset({(GCS_SYSID, GCS_COMPID), (GCS_SYSID, 0), (0, 0)})
+"""COMMAND_ACK targets that are us: 255/190, 255/any component, or 0/0 (fields not filled)."""
+TRUST_COUNTERS = ("sysid_conflicts", "sysid_conflict_msgs", "acks_not_for_us",
+                  "marks_rejected", "referee_rejected", "bad_frames", "handler_errors")
+TRANSPORT_COUNTERS = ("peers_evicted", "peers_expired", "tx_dropped_full")

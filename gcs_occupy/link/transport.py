@@ -4,6 +4,14 @@ A transport delivers ``(bytes, peer)`` to its receiver and sends bytes to a peer
 every known peer). Connection strings follow pymavlink/MAVSDK habits: ``udpin:HOST:PORT``
 (we listen; peers are learnt from what arrives), ``udpout:HOST:PORT`` (we send there), and
 ``tcp:HOST:PORT`` (we connect, and reconnect with back-off). ``udpin://HOST:PORT`` works too.
+
+Bounded: a transport remembers at most :data:`MAX_PEERS` peers that are not *pinned* (the
+``udpout`` address and every peer a vehicle was discovered on are pinned); a new one beyond
+that evicts the least recently heard (``peers_evicted``), and one silent for
+:data:`PEER_IDLE_S` is forgotten (``peers_expired``); the owner hears of both through
+``on_forget`` and frees what it kept per peer. Once a peer is pinned, broadcasts go to the
+pinned peers only, so strangers are never sent our traffic. A TCP write that would grow the
+socket's unsent buffer past :data:`MAX_WRITE_BUFFER` is dropped (``tx_dropped_full``).
 """
 
 from __future__ import annotations
@@ -12,6 +20,8 @@ import asyncio
 import contextlib
 import logging
 import random
+import time
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -20,6 +30,12 @@ log = logging.getLogger(__name__)
 Peer = tuple[str, int]
 Receiver = Callable[[bytes, Peer], None]
 KINDS = ("udpin", "udpout", "tcp")
+MAX_PEERS = 64
+"""Unpinned peers remembered per transport (each may have a parser at the station)."""
+PEER_IDLE_S = 30.0
+"""Wall seconds after which a silent unpinned peer is forgotten."""
+MAX_WRITE_BUFFER = 1 << 20
+"""Bytes a TCP socket may hold unsent before further writes are dropped."""
 
 
 class LinkUrlError(ValueError):
@@ -55,13 +71,22 @@ def parse_link_url(url: str) -> LinkUrl:
     return LinkUrl(kind, host, port)
 
 
+MAX_DATAGRAM_BYTES = 1200
+"""Frames queued for one peer are sent together up to this size (below any loopback or
+Ethernet MTU)."""
+
+
 class Transport:
     """One socket (or TCP stream) carrying MAVLink bytes."""
 
     def __init__(self, url: LinkUrl, receiver: Receiver) -> None:
         self.url = url
         self.receiver = receiver
-        self.peers: list[Peer] = []
+        # peer -> wall time last heard, least recent first
+        self.peers: OrderedDict[Peer, float] = OrderedDict()
+        self.pinned: set[Peer] = set()
+        self.on_forget: Callable[[Peer], None] | None = None
+        self.counters: Counter[str] = Counter()
         self.bytes_in = 0
         self.bytes_out = 0
         self.send_errors = 0
@@ -77,9 +102,40 @@ class Transport:
 
     def _deliver(self, data: bytes, peer: Peer) -> None:
         self.bytes_in += len(data)
-        if peer not in self.peers:
-            self.peers.append(peer)
+        peers = self.peers
+        if peer in peers:
+            peers.move_to_end(peer)
+        elif len(peers) - len(self.pinned) >= MAX_PEERS:
+            self._evict_one()
+        peers[peer] = time.monotonic()
         self.receiver(data, peer)
+
+    def pin(self, peer: Peer) -> None:
+        """Never forget ``peer`` (a vehicle's); broadcasts go to pinned peers from now on."""
+        self.pinned.add(peer)
+        self.peers.setdefault(peer, time.monotonic())
+
+    def broadcast_peers(self) -> list[Peer]:
+        return list(self.pinned) if self.pinned else list(self.peers)
+
+    def _evict_one(self) -> None:
+        victim = next((p for p in self.peers if p not in self.pinned), None)
+        if victim is not None:
+            self.counters["peers_evicted"] += 1
+            self._forget(victim)
+
+    def _forget(self, peer: Peer) -> None:
+        self.peers.pop(peer, None)
+        if self.on_forget is not None:
+            self.on_forget(peer)
+
+    def expire_idle(self, idle_s: float = PEER_IDLE_S) -> None:
+        """Forget unpinned peers silent for ``idle_s`` wall seconds."""
+        cutoff = time.monotonic() - idle_s
+        stale = [p for p, heard in self.peers.items() if heard < cutoff and p not in self.pinned]
+        for peer in stale:
+            self.counters["peers_expired"] += 1
+            self._forget(peer)
 
 
 class _Datagram(asyncio.DatagramProtocol):
@@ -101,6 +157,8 @@ class UdpTransport(Transport):
     def __init__(self, url: LinkUrl, receiver: Receiver) -> None:
         super().__init__(url, receiver)
         self._udp: asyncio.DatagramTransport | None = None
+        self._out: dict[Peer, bytearray] = {}
+        self._flush_soon = False
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
@@ -110,7 +168,7 @@ class UdpTransport(Transport):
         else:
             transport, _ = await loop.create_datagram_endpoint(
                 lambda: _Datagram(self), local_addr=("0.0.0.0", 0))
-            self.peers.append((self.url.host, self.url.port))
+            self.pin((self.url.host, self.url.port))
         self._udp = transport
 
     @property
@@ -119,19 +177,53 @@ class UdpTransport(Transport):
         return int(self._udp.get_extra_info("sockname")[1])
 
     def send(self, data: bytes, peer: Peer | None = None) -> None:
+        """Queue ``data`` for ``peer`` (default: every peer); what is sent in one pass of the
+        event loop goes out as one datagram per peer (several MAVLink frames in a datagram,
+        as mavlink-router and MAVProxy send them), in order, at the end of the pass."""
         if self._udp is None or self._udp.is_closing():
             return
-        for target in [peer] if peer is not None else self.peers:
+        out = self._out
+        for target in [peer] if peer is not None else self.broadcast_peers():
+            buf = out.get(target)
+            if buf is None:
+                buf = out[target] = bytearray()
+            elif len(buf) + len(data) > MAX_DATAGRAM_BYTES:
+                self._sendto(bytes(buf), target)
+                buf.clear()
+            buf += data
+        if not self._flush_soon:
             try:
-                self._udp.sendto(data, target)
-                self.bytes_out += len(data)
-            except OSError:
-                self.send_errors += 1
+                asyncio.get_running_loop().call_soon(self.flush)
+                self._flush_soon = True
+            except RuntimeError:  # no loop running: send now
+                self.flush()
+
+    def _forget(self, peer: Peer) -> None:
+        self._out.pop(peer, None)  # what was queued for a forgotten peer goes nowhere
+        super()._forget(peer)
+
+    def flush(self) -> None:
+        self._flush_soon = False
+        for target, buf in self._out.items():
+            if buf:
+                self._sendto(bytes(buf), target)
+                buf.clear()
+
+    def _sendto(self, data: bytes, target: Peer) -> None:
+        if self._udp is None or self._udp.is_closing():
+            return
+        try:
+            self._udp.sendto(data, target)
+            self.bytes_out += len(data)
+        except OSError:
+            self.send_errors += 1
 
     async def close(self) -> None:
         if self._udp is not None:
+            self.flush()
             self._udp.close()
             self._udp = None
+            await asyncio.sleep(0)  # the socket is released on the next pass: rebindable after
 
 
 class TcpTransport(Transport):
@@ -177,6 +269,11 @@ class TcpTransport(Transport):
     def send(self, data: bytes, peer: Peer | None = None) -> None:
         if self._writer is None:
             self.send_errors += 1
+            return
+        # The loop drains the socket as it becomes writable; a peer that stops reading
+        # must not grow our memory without bound.
+        if self._writer.transport.get_write_buffer_size() > MAX_WRITE_BUFFER:
+            self.counters["tx_dropped_full"] += 1
             return
         try:
             self._writer.write(data)
