@@ -1258,7 +1258,7 @@ class Px4Autopilot(Autopilot):
             self.enter_hold("offboard lost")
             what = "Hold"
         self.pending_setpoint = None
-        self.statustext(f"Failsafe activated: offboard signal lost, switching to {what}", 2)
+        self.statustext(f"Failsafe: offboard lost, switching to {what}", 2)
         self.world.event(self.i, "offboard_lost", {
             "action": what, "last_setpoint_t_s": round(self.last_setpoint_s, 3)})
 

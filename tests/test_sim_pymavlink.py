@@ -5,20 +5,27 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+import struct
 from collections.abc import AsyncIterator
+from typing import Any
 
 import pytest
 
+from sim_link import physics as ph
 from sim_link.fleet import FleetRunner, run_fleet
 from sim_link.testing import (
     PAPER_MISSION,
     AsyncGcs,
+    command_long,
     free_tcp_ports,
     free_udp_ports,
+    gcs_message,
     mission_variant,
 )
+from sim_link.world import World
 
 HOLD = (4 << 16) | (3 << 24)
+RTL = (4 << 16) | (5 << 24)
 OFFBOARD = 6 << 16
 AP_GUIDED, AP_RTL = 15, 11
 DO_SET_MODE, ARM, TAKEOFF, REPOSITION = 176, 400, 22, 192
@@ -39,11 +46,17 @@ async def px4() -> AsyncIterator[tuple[FleetRunner, AsyncGcs]]:
             gcs.close()
 
 
+VELOCITY_ONLY = 0b0000_1101_1100_0111  # ignore position, accel, yaw rate
+
+
+def _send_velocity(gcs: AsyncGcs, vn: float, ve: float) -> None:
+    gcs.mav.set_position_target_local_ned_send(0, 1, 1, 1, VELOCITY_ONLY, 0, 0, 0, vn, ve, 0.0,
+                                               0, 0, 0, 0, 0)
+
+
 async def _stream_setpoints(gcs: AsyncGcs, vn: float, ve: float, rate_hz: float = 20.0) -> None:
-    mask = 0b0000_1101_1100_0111  # velocity only (ignore position, accel, yaw rate)
     while True:
-        gcs.mav.set_position_target_local_ned_send(0, 1, 1, 1, mask, 0, 0, 0, vn, ve, 0.0,
-                                                   0, 0, 0, 0, 0)
+        _send_velocity(gcs, vn, ve)
         await asyncio.sleep(1.0 / rate_hz)
 
 
@@ -68,19 +81,18 @@ async def test_px4_heartbeat_and_telemetry_look_like_px4(px4: tuple[FleetRunner,
 
 
 @pytest.mark.slow
-async def test_px4_offboard_needs_a_setpoint_stream_and_falls_back_to_hold(
+async def test_px4_offboard_from_one_setpoint_then_return_when_the_stream_stops(
         px4: tuple[FleetRunner, AsyncGcs]) -> None:
     fleet, gcs = px4
     ack = await gcs.command(DO_SET_MODE, 129, 6, 0)
-    assert ack is not None and ack.result == TEMPORARILY_REJECTED
-    stream = asyncio.create_task(_stream_setpoints(gcs, 0.0, 400.0))  # due east at 400 m/s
+    assert ack is not None and ack.result == TEMPORARILY_REJECTED  # no setpoint yet
+    assert any("Offboard is currently not available" in m.text for m in gcs.received
+               if m.get_type() == "STATUSTEXT")  # said before the ACK
+    _send_velocity(gcs, 0.0, 400.0)  # one setpoint (due east at 400 m/s), then at once:
+    ack = await gcs.command(DO_SET_MODE, 129, 6, 0)
+    assert ack is not None and ack.result == ACCEPTED
+    stream = asyncio.create_task(_stream_setpoints(gcs, 0.0, 400.0))
     try:
-        await asyncio.sleep(0.05)
-        ack = await gcs.command(DO_SET_MODE, 129, 6, 0)  # only just started: still refused
-        assert ack is not None and ack.result == TEMPORARILY_REJECTED
-        await asyncio.sleep(0.6)  # > 0.5 s mission time of stream at speedup 2
-        ack = await gcs.command(DO_SET_MODE, 129, 6, 0)
-        assert ack is not None and ack.result == ACCEPTED
         assert await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == OFFBOARD, 3, 1)
         assert await fleet.run_until(lambda: abs(fleet.world.state.theta_rad[0]) < 0.05
                                      or fleet.world.state.theta_rad[0] > 2 * math.pi - 0.05, 10)
@@ -89,9 +101,11 @@ async def test_px4_offboard_needs_a_setpoint_stream_and_falls_back_to_hold(
     finally:
         stream.cancel()
     text = await gcs.wait("STATUSTEXT", lambda m: "offboard" in m.text.lower(), 5, 1)
-    assert text is not None
-    assert await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == HOLD, 3, 1)
-    assert any(e["event"] == "offboard_lost" for e in fleet.world.events)
+    assert text is not None and "Return" in text.text
+    assert await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == RTL, 3, 1)
+    (lost,) = [e for e in fleet.world.events if e["event"] == "offboard_lost"]
+    assert lost["action"] == "Return"  # COM_OBL_RC_ACT 0, no RC: PX4 ends in Return
+    assert 1.0 <= lost["t_s"] - lost["last_setpoint_t_s"] <= 1.0 + 2 * fleet.world.dt_s
 
 
 async def test_px4_parameters_bytewise_ints_and_set(px4: tuple[FleetRunner, AsyncGcs]) -> None:
@@ -137,7 +151,7 @@ async def test_every_command_is_acked_even_with_nan_parameters(
     assert ack is not None and ack.result == UNSUPPORTED
     ack = await gcs.command(20)  # RTL
     assert ack is not None and ack.result == ACCEPTED
-    assert await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == (4 << 16) | (5 << 24), 3, 1)
+    assert await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == RTL, 3, 1)
 
 
 async def test_requests_intervals_mission_ping_and_timesync(
@@ -194,11 +208,13 @@ async def test_px4_ground_start_arms_and_takes_off_physically() -> None:
             assert (await gcs.command(TAKEOFF, math.nan, 0, 0, math.nan, math.nan, math.nan,
                                       math.nan)).result == ACCEPTED
             s = fleet.world.state
+            # No altitude given: PX4 climbs to MIS_TAKEOFF_ALT (a fixed-wing ships 25 m).
+            assert s.cmd_alt_m[0] == pytest.approx(25.0)
             alts: list[tuple[float, float]] = []
 
             def climbing() -> bool:
                 alts.append((fleet.world.t_s, float(s.alt_m[0])))
-                return s.alt_m[0] > 90.0
+                return bool(s.alt_m[0] > 20.0)
             assert await fleet.run_until(climbing, 10, poll_s=0.002)
             lift = next(t for t, a in alts if a > 0)
             assert lift > 15.0  # a ground roll first (300 m/s at 15 m/s^2: 20 s)
@@ -240,10 +256,20 @@ async def test_ardupilot_guided_reposition_altitude_and_gcs_failsafe() -> None:
             # Stop the ground station's heartbeat; another GCS keeps beating (ignored).
             other.start_heartbeats(10)
             gcs.stop_heartbeats()
+            stopped_t = fleet.world.t_s
+            # As shipped (FS_GCS_ENABL 0) nothing happens, well past FS_LONG_TIMEOUT (5 s).
+            assert await fleet.run_until(lambda: fleet.world.t_s > stopped_t + 7.0, 5)
+            assert fleet.world.autopilots[1].custom_mode() == AP_GUIDED
+            assert not [e for e in fleet.world.events if e["event"] == "gcs_failsafe"]
+            # Turned on, with RTL as the action, the long-silent GCS trips it at once.
+            pv = await gcs.param_set("FS_LONG_ACTN", 1.0, ptype=2)
+            assert pv is not None and pv.param_value == 1.0
+            pv = await gcs.param_set("FS_GCS_ENABL", 1.0, ptype=2)
+            assert pv is not None and pv.param_value == 1.0
             hb = await gcs.wait("HEARTBEAT", lambda m: m.custom_mode == AP_RTL, 5, 2)
             assert hb is not None
             fs = [e for e in fleet.world.events if e["event"] == "gcs_failsafe"]
-            assert fs and fs[0]["sysid"] == 2 and fs[0]["t_s"] > 5.0
+            assert fs and fs[0]["sysid"] == 2 and fs[0]["action"] == "RTL"
         finally:
             gcs.close()
             other.close()
@@ -299,3 +325,142 @@ async def test_tcp_links_and_a_shared_port() -> None:
             assert pv is not None and pv.get_srcSystem() == 2
         finally:
             gcs.close()
+
+
+# -- the same autopilots without sockets: exact mission-time behaviour ---------------------
+
+def _ack(w: World, command: int) -> int:
+    acks = [f for _, name, f in w.drain() if name == "COMMAND_ACK" and f["command"] == command]
+    assert acks, f"no COMMAND_ACK for {command}"
+    return int(acks[-1]["result"])
+
+
+def _offboard(w: World) -> int:
+    w.receive(0, command_long(DO_SET_MODE, 129, 6, 0))
+    return _ack(w, DO_SET_MODE)
+
+
+def _setpoint(w: World, ve_mps: float = 400.0) -> None:
+    w.receive(0, gcs_message("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=1,
+                             target_component=1, coordinate_frame=1, type_mask=VELOCITY_ONLY,
+                             x=0.0, y=0.0, z=0.0, vx=0.0, vy=ve_mps, vz=0.0, afx=0.0,
+                             afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0))
+
+
+def _param_set(w: World, name: str, value: float, ptype: int) -> float:
+    """PARAM_SET as a ground station encodes it (PX4 integers byte-wise); the echoed value."""
+    wire = value
+    if ptype != 9 and w.autopilots[0].flavour == "px4":
+        wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    w.receive(0, gcs_message("PARAM_SET", target_system=w.sysids[0], target_component=1,
+                             param_id=name.encode(), param_value=wire, param_type=ptype))
+    (echo,) = [f for _, n, f in w.drain() if n == "PARAM_VALUE"]
+    return float(w.autopilots[0].params.get(name)) if echo else math.nan
+
+
+def _run_until(w: World, cond: Any, limit_s: float) -> float:
+    end = w.t_s + limit_s
+    while not cond() and w.t_s < end:
+        w.step()
+    assert cond(), f"not within {limit_s} s of mission time"
+    return w.t_s
+
+
+def test_px4_offboard_signal_is_one_setpoint_no_older_than_com_of_loss_t() -> None:
+    w = World(mission_variant(), seed=1)
+    px4 = w.autopilots[0]
+    w.run_for(1.0)
+    assert _offboard(w) == TEMPORARILY_REJECTED  # never a setpoint
+    _setpoint(w)
+    w.run_for(1.2)
+    assert _offboard(w) == TEMPORARILY_REJECTED  # one, but older than COM_OF_LOSS_T (1 s)
+    _setpoint(w)
+    assert _offboard(w) == ACCEPTED  # one fresh setpoint is enough
+    assert px4.custom_mode() == OFFBOARD and w.state.cmd_speed_mps[0] == 400.0
+    for _ in range(6):  # 0.9 s gaps keep it
+        w.run_for(0.9)
+        assert px4.custom_mode() == OFFBOARD
+        _setpoint(w)
+    last_t = w.t_s
+    lost_t = _run_until(w, lambda: px4.custom_mode() != OFFBOARD, 2.0)
+    assert 1.0 <= lost_t - last_t <= 1.0 + w.dt_s + 1e-9
+    assert _param_set(w, "COM_OF_LOSS_T", 2.5, 9) == 2.5
+    _setpoint(w)
+    assert _offboard(w) == ACCEPTED
+    last_t = w.t_s
+    lost_t = _run_until(w, lambda: px4.custom_mode() != OFFBOARD, 4.0)
+    assert 2.5 <= lost_t - last_t <= 2.5 + w.dt_s + 1e-9
+    assert [e["event"] for e in w.events].count("offboard_lost") == 2
+
+
+@pytest.mark.parametrize(("action", "mode", "what"), [
+    (0, RTL, "Return"), (1, RTL, "Return"), (2, RTL, "Return"), (3, RTL, "Return"),
+    (4, (4 << 16) | (6 << 24), "Land"), (5, HOLD, "Hold"),
+])
+def test_px4_offboard_loss_takes_the_com_obl_rc_act_action(action: int, mode: int,
+                                                           what: str) -> None:
+    w = World(mission_variant(), seed=1)
+    px4, s = w.autopilots[0], w.state
+    assert _param_set(w, "COM_OBL_RC_ACT", action, 6) == action
+    _setpoint(w)
+    assert _offboard(w) == ACCEPTED
+    _run_until(w, lambda: px4.custom_mode() != OFFBOARD, 1.5)
+    assert px4.custom_mode() == mode
+    (lost,) = [e for e in w.events if e["event"] == "offboard_lost"]
+    assert lost["action"] == what
+    texts = [bytes(f["text"]).decode().rstrip("\0") for _, n, f in w.drain() if n == "STATUSTEXT"]
+    assert any("offboard lost" in t and what in t for t in texts), texts
+    if what == "Return":  # flying home (0, 0 of the vehicle's start), not loitering
+        assert (s.cmd_x_m[0], s.cmd_y_m[0]) == (w.home_x_m[0], w.home_y_m[0])
+        assert s.mode[0] == ph.POINT
+    elif what == "Land":
+        assert s.mode[0] == ph.LAND
+    else:
+        assert math.hypot(s.cmd_x_m[0] - s.x_m[0], s.cmd_y_m[0] - s.y_m[0]) < 500.0
+
+
+@pytest.mark.parametrize("refused", [6, 7])  # Terminate, Disarm: nothing to fly them with
+def test_px4_terminate_and_disarm_are_not_offered(refused: int) -> None:
+    w = World(mission_variant(), seed=1)
+    assert _param_set(w, "COM_OBL_RC_ACT", refused, 6) == 0.0
+
+
+def _gcs_heartbeat(w: World) -> None:
+    w.receive(0, gcs_message("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
+                             system_status=4, mavlink_version=3))
+
+
+@pytest.mark.parametrize(("enabl", "actn", "mode", "after", "what"), [
+    (0, 1, AP_GUIDED, AP_GUIDED, None),  # shipped: off
+    (1, 0, AP_GUIDED, AP_GUIDED, "continue"),  # an auto mode carries on
+    (1, 0, 12, AP_RTL, "RTL"),  # LOITER: continue means RTL
+    (1, 1, AP_GUIDED, AP_RTL, "RTL"),
+    (1, 2, AP_GUIDED, 5, "glide"),  # FBWA
+    (2, 1, AP_GUIDED, AP_RTL, "RTL"),
+    (3, 1, AP_GUIDED, AP_GUIDED, None),  # only in AUTO
+    (1, 1, AP_RTL, AP_RTL, "continue"),
+])
+def test_ardupilot_gcs_failsafe_as_arduplane_takes_it(enabl: int, actn: int, mode: int,
+                                                     after: int, what: str | None) -> None:
+    w = World(mission_variant(), flavour="ardupilot", seed=1)
+    plane = w.autopilots[0]
+    _gcs_heartbeat(w)
+    w.receive(0, command_long(DO_SET_MODE, 1, mode))
+    assert _ack(w, DO_SET_MODE) == ACCEPTED
+    assert _param_set(w, "FS_LONG_ACTN", actn, 2) == actn
+    assert _param_set(w, "FS_GCS_ENABL", enabl, 2) == enabl
+    heard_t = w.t_s
+    w.run_for(5.0 - w.dt_s)  # FS_LONG_TIMEOUT: not yet
+    assert not [e for e in w.events if e["event"] == "gcs_failsafe"]
+    w.run_for(10.0)
+    events = [e for e in w.events if e["event"] == "gcs_failsafe"]
+    assert plane.custom_mode() == after
+    if what is None:
+        assert not events
+        return
+    (fs,) = events
+    assert fs["action"] == what and 5.0 < fs["t_s"] - heard_t <= 5.0 + 2 * w.dt_s
+    _gcs_heartbeat(w)  # the ground station is back: cleared, the mode is not given back
+    w.step()
+    assert [e["event"] for e in w.events][-1] == "gcs_failsafe_off"
+    assert plane.custom_mode() == after
