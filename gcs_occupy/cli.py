@@ -119,6 +119,12 @@ def _sim(args: argparse.Namespace) -> int:
     return int(sim_main(args.rest))
 
 
+def _batch(args: argparse.Namespace) -> int:
+    from .batch import run as run_batch
+
+    return run_batch(args)
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad arguments: one line on stderr and exit 2, not a usage block."""
 
@@ -201,6 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sim", help="run the bundled SITL fleet for a mission", add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=_sim)
+
+    from . import batch
+
+    p = sub.add_parser("batch", help="the occupy planner against baselines over randomised "
+                       "engagements", description=batch.DESCRIPTION, epilog=batch.EPILOG)
+    batch.add_arguments(p)
+    p.set_defaults(func=_batch)
     return parser
 
 
