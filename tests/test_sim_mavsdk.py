@@ -18,7 +18,7 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode
 
 from gcs_occupy.model import wrap_pi
-from sim_link.fleet import run_fleet
+from sim_link.fleet import FleetRunner, run_fleet
 from sim_link.testing import PAPER_MISSION, free_udp_ports
 
 pytestmark = [pytest.mark.peer, pytest.mark.slow]
@@ -53,16 +53,79 @@ def _gcs() -> Mavsdk:
 async def _systems(m: Mavsdk, n: int, timeout_s: float = 15.0) -> list[Any]:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        systems = await m.get_systems()
+        systems: list[Any] = await m.get_systems()
         if len(systems) >= n:
             return systems
         await asyncio.sleep(0.2)
     raise AssertionError(f"discovered {len(await m.get_systems())} of {n} systems")
 
 
+async def _mission_wait(fleet: FleetRunner, seconds: float) -> None:
+    """Let ``seconds`` of mission time pass (the fleet's clock, whatever its speed-up)."""
+    w = fleet.world
+    end = w.t_s + seconds
+    assert await fleet.run_until(lambda: w.t_s >= end, seconds / fleet.speedup + 10.0)
+
+
+def _offboard_losses(fleet: FleetRunner) -> list[dict[str, Any]]:
+    events: list[dict[str, Any]] = fleet.world.events
+    return [e for e in events if e["event"] == "offboard_lost"]
+
+
+@pytest.mark.parametrize("speedup", [1.0, 10.0])
+async def test_offboard_from_one_setpoint_and_start_at_once_then_return_when_mavsdk_goes(
+        speedup: float) -> None:
+    """MAVSDK's own offboard example, unmodified: one setpoint, ``start()`` at once, on each
+    of three PX4 vehicles. Its 20 Hz (wall) stream is 2 Hz of mission time at 10x: within
+    COM_OF_LOSS_T, so OFFBOARD holds; once MAVSDK is gone, COM_OF_LOSS_T later, Return."""
+    ports = free_udp_ports(3)
+    hold_s = 30.0 if speedup >= 10.0 else 3.0  # mission seconds: several COM_OF_LOSS_T
+    async with run_fleet(PAPER_MISSION, ports=ports, speedup=speedup, flavour="px4") as fleet:
+        w = fleet.world
+        st = w.state
+        m = _gcs()
+        alive = True
+        try:
+            for p in ports:
+                await m.add_any_connection(f"udpin://127.0.0.1:{p}")
+            systems = await _systems(m, 3)
+            targets: dict[int, tuple[float, float]] = {}
+            plugins = []  # a plugin streams its setpoints only while it lives
+            for s in systems:
+                i = await s.get_system_id() - 1
+                b = float(st.theta_rad[i]) + math.radians(30.0)
+                px = float(st.x_m[i]) + 30_000 * math.cos(b)
+                py = float(st.y_m[i]) + 30_000 * math.sin(b)
+                targets[i] = (px, py)
+                off = OffboardAsync(s)
+                plugins.append(off)
+                await off.set_position_ned(PositionNedYaw(py, px, -1200.0, 0.0))
+                await off.start()  # no wait: PX4 needs one setpoint, not a stream, to enter
+            for s in systems:
+                tel = TelemetryAsync(s)
+                await until(tel.subscribe_flight_mode(), lambda fm: fm == FlightMode.OFFBOARD, 5)
+            for i, (px, py) in targets.items():
+                assert (st.cmd_x_m[i], st.cmd_y_m[i]) == (pytest.approx(px), pytest.approx(py))
+            await _mission_wait(fleet, hold_s)
+            assert [a.mode_name() for a in w.autopilots] == ["OFFBOARD"] * 3
+            assert not _offboard_losses(fleet)
+            m.destroy()  # no more setpoints
+            alive = False
+            assert await fleet.run_until(lambda: len(_offboard_losses(fleet)) == 3, 5.0)
+        finally:
+            if alive:
+                m.destroy()
+        for lost in _offboard_losses(fleet):
+            assert lost["action"] == "Return"  # COM_OBL_RC_ACT 0 without RC sticks
+            assert 1.0 <= lost["t_s"] - lost["last_setpoint_t_s"] <= 1.0 + 2 * w.dt_s
+        for i, a in enumerate(w.autopilots):
+            assert a.mode_name() == "RTL"
+            assert (st.cmd_x_m[i], st.cmd_y_m[i]) == (w.home_x_m[i], w.home_y_m[i])
+
+
 async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -> None:
     ports = free_udp_ports(3)
-    async with run_fleet(PAPER_MISSION, ports=ports, speedup=1.0, flavour="px4") as fleet:
+    async with run_fleet(PAPER_MISSION, ports=ports, speedup=4.0, flavour="px4") as fleet:
         m = _gcs()
         try:
             for p in ports:
@@ -91,6 +154,7 @@ async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -
             assert await par.get_param_int("MAV_SYS_ID") == sid
             await par.set_param_float("NAV_LOITER_RAD", 150.0)
             assert await par.get_param_float("NAV_LOITER_RAD") == pytest.approx(150.0)
+            assert await par.get_param_int("COM_OBL_RC_ACT") == 0  # as PX4 ships it
             await par.set_param_int("COM_OBL_RC_ACT", 5)
             assert await par.get_param_int("COM_OBL_RC_ACT") == 5
             assert await first(tel.subscribe_flight_mode()) == FlightMode.HOLD
@@ -102,7 +166,6 @@ async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -
             px = float(st.x_m[i]) + 30_000 * math.cos(b)
             py = float(st.y_m[i]) + 30_000 * math.sin(b)
             await off.set_position_ned(PositionNedYaw(py, px, -1200.0, 0.0))
-            await asyncio.sleep(0.8)  # MAVSDK streams it; PX4 wants >= 0.5 s of stream
             await off.start()
             await until(tel.subscribe_flight_mode(), lambda fm: fm == FlightMode.OFFBOARD, 5)
             assert st.cmd_y_m[i] == pytest.approx(py) and st.cmd_x_m[i] == pytest.approx(px)
@@ -113,7 +176,7 @@ async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -
                 return (abs(float(wrap_pi(bearing - st.theta_rad[i]))),
                         math.hypot(py - st.y_m[i], px - st.x_m[i]))
             err0, d0 = error_and_distance()
-            await asyncio.sleep(4.0)
+            await _mission_wait(fleet, 4.0)
             err1, d1 = error_and_distance()
             assert err1 < err0 - 0.15  # turning toward it
             assert d1 < d0 - 1000.0  # and getting closer
@@ -121,7 +184,7 @@ async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -
             # Velocity setpoints: due west at 350 m/s.
             await off.set_velocity_ned(VelocityNedYaw(0.0, -350.0, 0.0, 270.0))
             theta0 = float(st.theta_rad[i])
-            await asyncio.sleep(3.0)
+            await _mission_wait(fleet, 3.0)
             assert st.cmd_speed_mps[i] == pytest.approx(350.0)
             assert abs(float(wrap_pi(st.theta_rad[i] - math.pi))) < abs(
                 float(wrap_pi(theta0 - math.pi))) - 0.1
@@ -136,7 +199,7 @@ async def test_one_mavsdk_for_three_vehicles_offboard_position_then_velocity() -
 
 async def test_one_mavsdk_per_vehicle() -> None:
     ports = free_udp_ports(3)
-    async with run_fleet(PAPER_MISSION, ports=ports, speedup=1.0, flavour="px4"):
+    async with run_fleet(PAPER_MISSION, ports=ports, speedup=4.0, flavour="px4"):
         instances = [_gcs() for _ in ports]
         try:
             for m, p in zip(instances, ports, strict=True):
