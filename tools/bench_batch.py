@@ -1,0 +1,99 @@
+"""Benchmark: ``occupy batch`` (gcs_occupy.batch) in-process, on 2 local workers, on Dask.
+
+Prints, for the same scenarios (the results must be identical, and are checked):
+
+* the time per engagement (in-process, one core), per method;
+* parallel efficiency on 2 workers against 1: ``wall_1 / (2 * wall_2)``, for the process
+  pool (``--workers 2``) and a 2-process Dask ``LocalCluster`` (``--dask``; the cluster's
+  start-up is not counted, as an existing cluster's would not be);
+* the overhead share of each: ``1 - engagement time / (workers * wall)`` (scheduling,
+  pickling, start-up and the idle tail), and the scheduler's own cost per chunk (a round trip
+  of an empty chunk) as a share of a chunk's work.
+
+On a shared machine the efficiency is only as good as the cores are free: the load average
+is printed beside it.
+
+    .venv/bin/python tools/bench_batch.py [MISSION] [--runs 8] [--methods occupy,pursuit,pn,naive]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from gcs_occupy import batch
+
+MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper_6_3.toml"
+
+
+def round_trip_s(submit: Any, n: int = 40) -> float:
+    """Mean wall time of ``n`` empty chunks submitted and collected one at a time."""
+    t0 = time.perf_counter()
+    for _ in range(n):
+        submit()
+    return (time.perf_counter() - t0) / n
+
+
+def main(argv: list[str] | None = None) -> int:
+    doc = __doc__ or ""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("mission", nargs="?", default=str(MISSION))
+    parser.add_argument("--runs", type=int, default=8)
+    parser.add_argument("--methods", default=",".join(batch.METHODS))
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
+    args = parser.parse_args(argv)
+    spec, _ = batch.load_batch_spec(args.mission, seed=args.seed, methods=args.methods)
+    print(f"{args.mission}: {args.runs} scenarios x {len(spec.methods)} methods, seed "
+          f"{spec.seed}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+
+    one = batch.run_batch(spec, args.runs)
+    w1 = one.timing["wall_s"]
+    print(f"\nin-process: {w1:.1f} s wall, {one.timing['engagement_s_mean']:.3f} s per "
+          f"engagement (overhead {one.timing['overhead_share']:.2%})")
+    per: dict[str, list[float]] = {}
+    for r in one.rows:
+        per.setdefault(r["method"], []).append(float(r["end_s"]))
+    print("  mission seconds flown per engagement: " + ", ".join(
+        f"{m} {sum(v) / len(v):.0f}" for m, v in per.items()))
+    chunk_work_s = one.timing["engagement_s_mean"] * batch.chunk_size(
+        args.runs * len(spec.methods), 2)
+
+    pool = batch.run_batch(spec, args.runs, workers=2)
+    assert batch.rows_equal(pool.rows, one.rows), "the pool's results differ"
+    w2 = pool.timing["wall_s"]
+    with ProcessPoolExecutor(2) as ex:
+        ex.submit(batch.run_chunk, spec, []).result()  # started
+        rt = round_trip_s(lambda: ex.submit(batch.run_chunk, spec, []).result())
+    print(f"\nprocess pool, 2 workers: {w2:.1f} s wall; parallel efficiency "
+          f"{w1 / (2 * w2):.2f}; overhead {pool.timing['overhead_share']:.2%} "
+          f"(chunks of {pool.timing['chunk_engagements']}); scheduler round trip "
+          f"{rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} of a chunk's work")
+
+    if not args.no_dask:
+        from distributed import Client, LocalCluster
+
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster:
+            on_dask = batch.run_batch(spec, args.runs, dask=cluster.scheduler_address)
+            with Client(cluster.scheduler_address) as client:
+                client.submit(batch.run_chunk, spec, [], pure=False).result()
+                rt = round_trip_s(lambda: client.submit(batch.run_chunk, spec, [],
+                                                        pure=False).result())
+        assert batch.rows_equal(on_dask.rows, one.rows), "Dask's results differ"
+        wd = on_dask.timing["wall_s"]
+        print(f"\ndask LocalCluster, 2 worker processes: {wd:.1f} s wall; parallel efficiency "
+              f"{w1 / (2 * wd):.2f}; overhead {on_dask.timing['overhead_share']:.2%}; "
+              f"scheduler round trip {rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} "
+              f"of a chunk's work")
+    print(f"\nresults identical in-process, on the pool{'' if args.no_dask else ' and on Dask'}"
+          f"; load average now {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
