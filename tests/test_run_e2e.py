@@ -537,7 +537,8 @@ def test_sigterm_leaves_a_readable_interrupted_run_folder(
 
 
 def test_a_vehicle_that_leaves_offboard_is_taken_back(tmp_path: Path) -> None:
-    # A 2 s link cut is longer than PX4's COM_OF_LOSS_T (1 s): UAV 1 falls back to HOLD.
+    # A 2 s link cut is longer than PX4's COM_OF_LOSS_T (1 s): UAV 1 leaves OFFBOARD for
+    # Return (COM_OBL_RC_ACT as shipped, no RC).
     # When the link returns, the ground station notices and switches it back to OFFBOARD.
     path = mission_with_faults(tmp_path / "paper_cut_1.toml",
                                [{"kind": "link_cut", "sysid": 1, "start_s": 40, "end_s": 42}])
