@@ -89,6 +89,7 @@ from typing import Any
 import numpy as np
 
 from .baselines import METHODS, PN_GAIN_DEFAULT, make_planner
+from .catalog import resolve_mission
 from .engagement import run_engagement
 from .mission import TARGET_MOTIONS, Mission, MissionError, _Table, parse_mission
 from .model import formation_slot
@@ -897,7 +898,9 @@ class BatchResult:
 
 def load_batch_spec(path: str | Path, **flags: Any) -> tuple[BatchSpec, int]:
     """The mission file (its optional ``[batch]`` table), with ``flags`` (the ``[batch]``
-    keys, None for not given) over it; returns the spec and the number of runs."""
+    keys, None for not given) over it; returns the spec and the number of runs. A bare name
+    is a shipped mission (:func:`gcs_occupy.catalog.resolve_mission`)."""
+    path = resolve_mission(path)
     source = str(path)
     try:
         doc = tomllib.loads(Path(path).read_text())
