@@ -86,6 +86,7 @@ class MavPeer(asyncio.DatagramProtocol):
     def send(self, msg: Any) -> bytes:
         """Pack ``msg`` (using a sequence number) and send it, unless the link loses it."""
         frame = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves it to send(), as it does
         self.frames.append(frame)
         if self.loss and self.rng.random() < self.loss:
             return frame

@@ -26,7 +26,8 @@ What is believed, and from whom:
   when sequence gaps show more than 5 % loss (:mod:`.quality`); ``latency_s`` is half the
   TIMESYNC round trip, on our clock.
 * **GPS health**: ``gps_ok`` needs SYS_STATUS's GPS bit present, enabled and healthy and the
-  last GPS_RAW_INT's fix type at least 3D; every fix carries its age (``fix_age_s``).
+  last GPS_RAW_INT's fix type at least 3D; every fix carries its age (``fix_age_s``: since
+  it arrived, plus the one-way latency when known).
 
 Bounded: each transport remembers at most ``transport.MAX_PEERS`` unpinned peers (one
 parser each, freed with the peer); TCP writes beyond ``transport.MAX_WRITE_BUFFER`` unsent
@@ -157,7 +158,8 @@ class VehicleSnapshot:
     latency_s: float | None = None
     """Half the TIMESYNC round trip in mission seconds (None: not measured)."""
     fix_age_s: float = math.inf
-    """Mission seconds since ``position`` arrived."""
+    """Mission seconds since ``position`` was measured: since it arrived, plus the one-way
+    latency (``latency_s``) when measured."""
     fix_type: int | None = None
     """GPS_RAW_INT's fix type (3 = 3D), None when none was received."""
 
@@ -240,6 +242,7 @@ class MavlinkVehicle:
     def snapshot(self) -> VehicleSnapshot:
         now = self.station.clock.now()
         mode = self.mode
+        latency_s = None if self.rtt_s is None else self.rtt_s / 2.0
         return VehicleSnapshot(
             self.sysid, self.flavour, mode, bool(self.base_mode & MODE_FLAG_SAFETY_ARMED),
             self.link_ok, now - self.last_heartbeat_t, self.position, self.gps_ok,
@@ -247,8 +250,8 @@ class MavlinkVehicle:
             now - self.last_setpoint_t,
             link_age_s=now - self.last_heard_t, link_quality=self.link_quality,
             loss_pct=loss_pct(self.quality.loss(now)),
-            latency_s=None if self.rtt_s is None else self.rtt_s / 2.0,
-            fix_age_s=now - self.fix_t, fix_type=self.fix_type,
+            latency_s=latency_s, fix_age_s=now - self.fix_t + (latency_s or 0.0),
+            fix_type=self.fix_type,
         )
 
     # -- commands ---------------------------------------------------------------------
