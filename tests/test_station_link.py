@@ -17,10 +17,14 @@ import pytest
 from peers import ORIGIN, MavPeer, at, delivered, station, until
 from runs import PAPER_MISSION, mission_with_faults, occupy_run, tlog_messages
 
-from gcs_occupy.clock import LockstepClock
+from gcs_occupy.clock import LockstepClock, MissionClock
 from gcs_occupy.link import transport as link_transport
 from gcs_occupy.link.quality import DEGRADED_LOSS, LinkQuality
 from gcs_occupy.link.station import LINK_LOST_S, GroundStation
+from gcs_occupy.mission import load_mission
+from sim_link.faults import make_fault
+from sim_link.fleet import run_fleet
+from sim_link.testing import free_udp_ports
 from sim_link.transport import TcpLink, UdpLink
 
 LOSSY_FAULTS = [fault for sysid in (1, 2, 3) for fault in (
@@ -147,6 +151,36 @@ async def test_gps_ok_follows_sys_status_and_the_fix_type() -> None:
         health = [(e["healthy"], e["fix_type"]) for e in kinds(log, "gps_health")]
         assert health == [(False, 2), (True, 6), (False, 6), (True, 6)]
         peer.close()
+
+
+@pytest.mark.peer
+@pytest.mark.slow
+async def test_the_mavsdk_backend_reports_real_gps_health_and_mode() -> None:
+    from gcs_occupy.link.mavsdk_backend import MavsdkStation
+
+    mission = load_mission(PAPER_MISSION)
+    ports = free_udp_ports(3)
+    async with run_fleet(mission, ports=ports, speedup=1.0,
+                         faults=[make_fault("gps_fault", sysid=2)]):
+        gcs = MavsdkStation(mission.origin, MissionClock(1.0), tlog=lambda frame: None)
+        try:
+            for port in ports:
+                await gcs.add_link(f"udpin:127.0.0.1:{port}")
+            await gcs.start()
+            assert await gcs.wait_for_vehicles(3, timeout_s=20.0) == [1, 2, 3]
+
+            def settled() -> bool:
+                snaps = gcs.snapshots()
+                return (snaps[1].gps_ok and not snaps[2].gps_ok
+                        and snaps[1].fix_type == 3 and snaps[2].fix_type == 1)
+
+            assert await until(settled, timeout_s=15.0), gcs.snapshots()
+            snaps = gcs.snapshots()
+            assert all(v.mode not in ("UNKNOWN", "") for v in snaps.values()), snaps
+            assert snaps[1].link_quality == "ok" and snaps[1].fix_age_s < 2.0
+            assert snaps[1].loss_pct == 0.0  # the tlog relay sees every frame's number
+        finally:
+            await gcs.close()
 
 
 # -- latency ---------------------------------------------------------------------------------
