@@ -658,14 +658,14 @@ class GroundStation:
             self.counters["bad_frames"] += 1
             return
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        check = self.signature_check
-        if check is not None:
-            verdict = check.check(bytes(msg.get_msgbuf()), msg.get_header().incompat_flags,
-                                  sysid, compid)
-            if verdict != "ok":
+        check, tlog = self.signature_check, self.tlog
+        if check is not None or tlog is not None:
+            buf = bytes(msg.get_msgbuf())
+            if check is not None and check.check(
+                    buf, msg.get_header().incompat_flags, sysid, compid) != "ok":
                 return  # counted by reason in check.counts
-        if self.tlog is not None:
-            self.tlog(bytes(msg.get_msgbuf()))
+            if tlog is not None:
+                tlog(buf)
         self.counters["received"] += 1
         vehicle = self.vehicles.get(sysid)
         if vehicle is not None:
