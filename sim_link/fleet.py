@@ -239,15 +239,17 @@ class FleetRunner:
             sysids = w.sysids
             for i, name, fields in out:
                 if lossy:
+                    # Encoded before the radio loses it: a lost frame used its sequence
+                    # number, as on a real link (ground stations see loss as gaps).
+                    frame = encoders[i].encode(name, fields)
                     delay = faults.judge(sysids[i], t, "out")
-                    if delay is None:
+                    if delay is None or frame is None:
                         continue
                     if delay > 0.0:
-                        frame = encoders[i].encode(name, fields)
-                        if frame is not None:
-                            heapq.heappush(self._delay_out, (t + delay, next(self._seq), i, frame))
+                        heapq.heappush(self._delay_out, (t + delay, next(self._seq), i, frame))
                         continue
-                frame = encoders[i].encode(name, fields)
+                else:
+                    frame = encoders[i].encode(name, fields)
                 if frame is not None:
                     ln = link_of[i]
                     ln.send_frame(frame)

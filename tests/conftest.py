@@ -12,6 +12,7 @@ import contextlib
 import os
 import signal
 import sys
+import tempfile
 import time
 import uuid
 from collections.abc import Iterator
@@ -28,6 +29,9 @@ SESSION_TAG = "GCS_OCCUPY_TEST_SESSION"
 
 def pytest_configure(config: pytest.Config) -> None:
     os.environ[SESSION_TAG] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    # Signing timestamps persist (gcs_occupy.signing): the tests' go to a private folder,
+    # never the user's state directory.
+    os.environ.setdefault("OCCUPY_STATE_DIR", tempfile.mkdtemp(prefix="occupy-test-state-"))
 
 
 def tagged_processes(tag: str) -> dict[int, str]:

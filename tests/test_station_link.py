@@ -317,6 +317,9 @@ def test_the_paper_mission_through_twenty_percent_loss_and_150_ms_latency(tmp_pa
             10.0 * run.report["mission_time_s"])
         assert 0.7 < share < 0.9, (sysid, share)
     assert not [e for e in run.events if e.get("event") == "link_lost"], run.describe()
+    # ... and shown as degraded (the fleet numbers frames before its radio loses them).
+    degraded = {e["sysid"] for e in run.events if e.get("event") == "link_degraded"}
+    assert degraded == {1, 2, 3}, run.describe()
     assert run.report["losses"] == [] and run.report["link_drops"] == [], run.describe()
     # Every cycle saw all three vehicles live.
     live = [sorted(c["vehicles"]) for c in run.cycles]
