@@ -49,7 +49,16 @@ from .record import RunRecorder, default_run_dir
 from .runview import WEIGHT_KEYS, Snapshot, Surface
 from .scorecard import ExitState, RunScore, decide_outcome, off_boresight_rad
 from .scorecard import escaped as target_escaped
-from .tracks import Rejection, TrackBounds, TrackTable, designated_target, track_id_from_name
+from .tracks import (
+    RANK_EXTERNAL,
+    RANK_SURVEILLANCE,
+    RANK_VEHICLE,
+    Rejection,
+    TrackBounds,
+    TrackTable,
+    designated_target,
+    track_id_from_name,
+)
 
 log = logging.getLogger(__name__)
 
@@ -217,11 +226,14 @@ class Engagement:
         if track.track_id in self.destroyed_tracks:
             return
         # ADS-B only from our own discovered vehicles, or a named surveillance source.
-        if not ((reporter in self.missiles and reporter in self.backend.vehicles)
-                or reporter in self.options.adsb_sources):
+        if reporter in self.missiles and reporter in self.backend.vehicles:
+            rank = RANK_VEHICLE
+        elif reporter in self.options.adsb_sources:
+            rank = RANK_SURVEILLANCE
+        else:
             self.tracks.refuse(track, Rejection.UNTRUSTED_SOURCE, f"reported by {reporter}")
             return
-        self.tracks.update(track, self.clock.now())
+        self.tracks.update(track, self.clock.now(), rank=rank)
 
     def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
         """A track from the bus (``tracks/<id>``): JSON with lat/lon/alt and velocity."""
@@ -251,7 +263,7 @@ class Engagement:
             return f"t_s must be a number of mission seconds, got {seen_t!r}"
         if track.track_id in self.destroyed_tracks:
             return None
-        rejected = self.tracks.update(track, float(seen_t), now)
+        rejected = self.tracks.update(track, float(seen_t), now, rank=RANK_EXTERNAL)
         return None if rejected is None else f"implausible track: {rejected.value}"
 
     # -- the operator's control (runview.RunControl) -------------------------------------
@@ -498,6 +510,7 @@ class Engagement:
             "late_fraction": round(self.late_cycles / max(self.cycles, 1), 4),
             "backend": self.options.backend,
             "tracks": self.tracks.counters(),
+            "trust": {} if self.backend is None else self.backend.trust_counters(),
         }
 
 

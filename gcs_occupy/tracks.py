@@ -19,6 +19,12 @@ Trust (issue 8):
   explain. Each rejection is counted by reason; the first of each reason per track is an
   event (``track_rejected``), up to :data:`LOGGED_REJECTIONS` of them (the target's are
   always logged), so a flood cannot flood the log.
+- **Ranked sources.** The target's reports are kept per source rank (:data:`RANK_VEHICLE`:
+  our own discovered vehicles' ADS-B, :data:`RANK_SURVEILLANCE`: a named surveillance
+  source, :data:`RANK_EXTERNAL`: the bus). A report is checked against the latest report of
+  its own or a more trusted rank, and the planner gets the most trusted fresh one, so a
+  lower-ranked source can neither displace our vehicles' view of the target nor, by being
+  first, lock it out (its disagreeing reports are rejected as jumps, counted and logged).
 - **Bounded.** At most :data:`TRACK_CAP` tracks. A new foreign track in a full table
   evicts the least recently refreshed foreign track; the target is never evicted.
   Counters say how many were evicted, expired, superseded and rejected.
@@ -58,6 +64,9 @@ SPEED_FACTOR = 1.5
 ALT_BAND_AMSL_M = (-500.0, 25_000.0)
 """Altitudes any aircraft of interest flies at (metres above mean sea level)."""
 G_MPS2 = 9.80665
+RANK_VEHICLE, RANK_SURVEILLANCE, RANK_EXTERNAL = 0, 1, 2
+"""Source ranks of a report (lower: more trusted): our vehicles' ADS-B, a named
+surveillance source's ADS-B, a track from the bus."""
 
 
 class Rejection(StrEnum):
@@ -162,7 +171,8 @@ class TrackTable:
         self.bounds = bounds
         self.cap = cap
         self.on_event = on_event or (lambda record: None)
-        self._target: tuple[Track, float] | None = None
+        # The target's latest report of each source rank: rank -> (track, seen_t).
+        self._target: dict[int, tuple[Track, float]] = {}
         # Least recently refreshed first: eviction and expiry pop from the front.
         self._foreign: collections.OrderedDict[int, tuple[Track, float]] = (
             collections.OrderedDict())
@@ -187,13 +197,20 @@ class TrackTable:
         if points:
             self._observers = points
 
-    def update(self, track: Track, t_s: float, now_s: float | None = None) -> Rejection | None:
+    def update(self, track: Track, t_s: float, now_s: float | None = None,
+               rank: int = RANK_VEHICLE) -> Rejection | None:
         """A report of ``track`` observed at mission time ``t_s`` and received at ``now_s``
-        (default ``t_s``). Returns why it was rejected, or None when it was believed (or
-        merely superseded by a newer report of the same track)."""
+        (default ``t_s``) from a source of ``rank``. Returns why it was rejected, or None
+        when it was believed (or merely superseded by a newer report of the same track)."""
         now = t_s if now_s is None else now_s
         is_target = track.track_id == self.target_id
-        known = self._target if is_target else self._foreign.get(track.track_id)
+        if is_target:
+            # Judged against its own rank or a more trusted one, never a less trusted one.
+            trusted = [e for r, e in self._target.items() if r <= rank]
+            known = max(trusted, key=_seen) if trusted else None
+            same = self._target.get(rank)
+        else:
+            known = same = self._foreign.get(track.track_id)
         b = self.bounds
         if b is not None:
             reason, detail = self._implausible(track, t_s, now, known, b)
@@ -201,13 +218,13 @@ class TrackTable:
                 self.refuse(track, reason, detail)
                 return reason
             t_s = min(t_s, now)  # a slightly early stamp never makes a negative age
-        if known is not None and known[1] > t_s:
+        if same is not None and same[1] > t_s:
             self.superseded += 1
             return None
         entry = (track, t_s)
         self.updates += 1
         if is_target:
-            self._target = entry
+            self._target[rank] = entry
             self.target_updates += 1
             return None
         self.foreign_updates += 1
@@ -285,12 +302,23 @@ class TrackTable:
 
     def remove(self, track_id: int) -> None:
         if track_id == self.target_id:
-            self._target = None
+            self._target.clear()
         self._foreign.pop(track_id, None)
 
     # -- what goes out ------------------------------------------------------------------
     def __len__(self) -> int:
-        return len(self._foreign) + (self._target is not None)
+        return len(self._foreign) + bool(self._target)
+
+    def _target_entry(self, t_s: float) -> tuple[Track, float] | None:
+        """The most trusted fresh report of the target (age <= ``coast_s``), else its
+        latest report."""
+        if not self._target:
+            return None
+        for rank in sorted(self._target):
+            entry = self._target[rank]
+            if t_s - entry[1] <= self.coast_s:
+                return entry
+        return max(self._target.values(), key=_seen)
 
     def _estimate(self, entry: tuple[Track, float], t_s: float) -> TrackEstimate:
         track, seen_t = entry
@@ -307,9 +335,11 @@ class TrackTable:
     def _expire(self, t_s: float) -> None:
         """Drop tracks silent for ``drop_s``: from the front of the refresh order (a
         report stamped out of order may wait behind a newer one until it is reached)."""
-        if self._target is not None and t_s - self._target[1] > self.drop_s:
-            self._target = None
-            self.expired += 1
+        for rank, (_, seen_t) in list(self._target.items()):
+            if t_s - seen_t > self.drop_s:
+                del self._target[rank]
+                if not self._target:
+                    self.expired += 1
         foreign = self._foreign
         while foreign:
             track_id, (_, seen_t) = next(iter(foreign.items()))
@@ -321,12 +351,14 @@ class TrackTable:
     def engaged(self, t_s: float) -> TrackEstimate | None:
         """The designated target at ``t_s`` (coasted), or None: the planner's only track."""
         self._expire(t_s)
-        return None if self._target is None else self._estimate(self._target, t_s)
+        entry = self._target_entry(t_s)
+        return None if entry is None else self._estimate(entry, t_s)
 
     def shown(self, t_s: float, foreign: int = 5) -> list[TrackEstimate]:
         """For people: the target first, then the ``foreign`` most recently refreshed others."""
         self._expire(t_s)
-        out = [] if self._target is None else [self._estimate(self._target, t_s)]
+        entry = self._target_entry(t_s)
+        out = [] if entry is None else [self._estimate(entry, t_s)]
         for k, entry in enumerate(reversed(self._foreign.values())):
             if k >= foreign:
                 break
@@ -337,8 +369,9 @@ class TrackTable:
         """Every live track at ``t_s``, coasted where stale, sorted by id."""
         self._expire(t_s)
         entries = list(self._foreign.items())
-        if self._target is not None and self.target_id is not None:
-            entries.append((self.target_id, self._target))
+        target = self._target_entry(t_s)
+        if target is not None and self.target_id is not None:
+            entries.append((self.target_id, target))
         return [self._estimate(entry, t_s) for _, entry in sorted(entries, key=_first)
                 if t_s - entry[1] <= self.drop_s]
 
@@ -355,3 +388,7 @@ class TrackTable:
 
 def _first(item: tuple[int, Any]) -> int:
     return item[0]
+
+
+def _seen(entry: tuple[Track, float]) -> float:
+    return entry[1]

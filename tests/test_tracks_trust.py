@@ -17,6 +17,9 @@ from gcs_occupy.link.convert import Track
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.tracks import (
     LOGGED_REJECTIONS,
+    RANK_EXTERNAL,
+    RANK_SURVEILLANCE,
+    RANK_VEHICLE,
     Rejection,
     TrackBounds,
     TrackTable,
@@ -260,6 +263,9 @@ class _Backend:
     def __init__(self, vehicles: list[int]) -> None:
         self.vehicles = dict.fromkeys(vehicles)
 
+    def trust_counters(self) -> dict[str, int]:
+        return {}
+
 
 def _engagement(mission: Mission, tmp_path: Any, **options: Any) -> Any:
     from gcs_occupy.clock import LockstepClock
@@ -304,3 +310,34 @@ def test_mqtt_tracks_are_judged_by_the_table(mission: Mission, tmp_path: Any) ->
     assert run.external_track("4242", body) is None
     assert [s.track_id for s in run._track_states(0.0)] == [4242]
     run.recorder.finish(run.report("timeout"), "")
+
+
+def test_a_lower_ranked_source_neither_displaces_nor_locks_out_our_vehicles(
+        mission: Mission) -> None:
+    tt, events = table(mission)
+    tid = target_id(mission)
+    real = track(tid)
+    liar = track(tid, 0.0, 0.0)
+    # The liar is first: nothing to judge it against yet, so it is believed ...
+    assert tt.update(liar, 0.0, rank=RANK_SURVEILLANCE) is None
+    # ... but our own vehicles' report is judged only against their own rank: believed,
+    # and engaged over it.
+    assert tt.update(real, 0.5, rank=RANK_VEHICLE) is None
+    est = tt.engaged(0.5)
+    assert est is not None and est.track.x_m == pytest.approx(real.x_m)
+    # From now on the liar is judged against our vehicles' track: a jump.
+    assert tt.update(liar, 1.0, rank=RANK_SURVEILLANCE) is Rejection.JUMP
+    # A plausible lower-ranked report is kept, but not engaged while ours is fresh ...
+    assert tt.update(moved(real, 1.0), 1.0, rank=RANK_EXTERNAL) is None
+    est = tt.engaged(1.5)
+    assert est is not None and est.track.x_m == pytest.approx(moved(real, 1.0).x_m)
+    assert tt.update(moved(real, 2.0), 2.0, rank=RANK_EXTERNAL) is None
+    est = tt.engaged(2.0)  # our vehicles' report is 1.5 s old: still the fresh one
+    assert est is not None and est.age_s == pytest.approx(1.5)
+    # ... and taken once our vehicles' reports stop (older than coast_s).
+    assert tt.update(moved(real, 4.0), 4.0, rank=RANK_EXTERNAL) is None
+    est = tt.engaged(4.0)
+    assert est is not None and est.age_s == 0.0
+    assert est.track.x_m == pytest.approx(moved(real, 4.0).x_m)
+    assert len(tt) == 1 and tt.rejected == {"jump": 1}
+    assert [e["reason"] for e in events] == ["jump"]
