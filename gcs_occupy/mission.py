@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,15 @@ ROLES = ("leader", "wingman")
 STARTS = ("airborne", "ground")
 TARGET_MOTIONS = ("straight", "turn", "weave", "pursue")
 FAULT_KINDS = ("packet_loss", "latency", "link_cut", "vehicle_failure", "gps_fault")
+GPS_FAULT_MODES = ("drift", "noise", "frozen", "status")
+"""What a GPS fault does to the reported position (``[sim] gps_fault_mode``)."""
+TRACK_FILTERS = ("imm", "none")
+"""The ground station's target tracking filter (``[planner] track_filter``)."""
+DEFAULT_NAV_TAU_S = 1.0
+"""The bundled fleet's heading-loop time constant unless ``[sim] nav_tau_s`` says otherwise:
+the planner's ``course_lead_s`` assumption (``sim_link.physics.HEADING_TIME_CONSTANT_S``)."""
+DEFAULT_TARGET_RATE_HZ = 2.0
+"""How often the target is reported (ADS-B) unless ``[sim] target_rate_hz`` says otherwise."""
 
 
 class MissionError(ValueError):
@@ -247,6 +256,83 @@ class Planner:
     form_up_timeout_s: float = 30.0
     release_interval_s: float = 1.0
     track_timeout_s: float = 5.0
+    # The target tracking filter (gcs_occupy.track_filter) and the report noise it assumes.
+    track_filter: str = "imm"
+    track_sigma_m: float = 30.0
+    track_sigma_mps: float = 5.0
+
+
+@dataclass(frozen=True)
+class Realism:
+    """Model error the bundled fleet adds to the paper's kinematics (``[sim]`` keys and the
+    ``occupy sim`` flags of the same names). Every default leaves the paper's example as
+    model-spec 5.1 states it: no roll dynamics, the planner's heading lag, no wind, the
+    target reported exactly at 2 Hz. A GPS fault degrades the reported position by default
+    (``drift``); ``status`` keeps only its health bits.
+    """
+
+    bank_tau_s: float = 0.0
+    """Bank-angle first-order time constant (0: the turn rate follows its command at once)."""
+    nav_tau_s: float = DEFAULT_NAV_TAU_S
+    """Heading loop: commanded turn rate = heading error / this."""
+    wind_speed_mps: float = 0.0
+    wind_from_deg: float = 0.0
+    """Compass direction the steady wind blows from (meteorological, 0 = from the north)."""
+    gust_sigma_mps: float = 0.0
+    """Gusts per axis: a first-order Gauss-Markov process of this standard deviation."""
+    gust_tau_s: float = 10.0
+    """The gusts' correlation time."""
+    target_sigma_m: float = 0.0
+    """Reported target position noise per axis (east, north), metres."""
+    target_sigma_mps: float = 0.0
+    """Reported target velocity noise per axis, m/s."""
+    target_rate_hz: float = DEFAULT_TARGET_RATE_HZ
+    """How often the target's position is measured (reports beyond ADS-B's 2 Hz are thinned)."""
+    target_latency_s: float = 0.0
+    """From measurement to report."""
+    target_dropout: float = 0.0
+    """Probability that a measurement is never reported."""
+    gps_fault_mode: str = "drift"
+    gps_fault_sigma_m: float = 50.0
+    """``noise``: the reported position's error per axis while the fault lasts."""
+    gps_fault_drift_mps: float = 5.0
+    """``drift``: the reported position walks off at this speed, in a seeded direction."""
+
+    @property
+    def wind_xy_mps(self) -> tuple[float, float]:
+        """The steady wind's velocity (east, north), m/s: it blows toward ``from + 180``."""
+        fr = math.radians(self.wind_from_deg)
+        return (-self.wind_speed_mps * math.sin(fr), -self.wind_speed_mps * math.cos(fr))
+
+    @property
+    def windy(self) -> bool:
+        return self.wind_speed_mps > 0.0 or self.gust_sigma_mps > 0.0
+
+    @property
+    def target_sensor(self) -> bool:
+        """Whether the target's reports differ from the truth sampled at ADS-B's rate."""
+        return (self.target_sigma_m > 0.0 or self.target_sigma_mps > 0.0
+                or self.target_latency_s > 0.0 or self.target_dropout > 0.0
+                or self.target_rate_hz != DEFAULT_TARGET_RATE_HZ)
+
+
+REALISM_KEYS: dict[str, str] = {
+    "bank_tau_s": "bank-angle time constant, s (0: none)",
+    "nav_tau_s": f"heading-loop time constant, s (default {DEFAULT_NAV_TAU_S:g}, the planner's)",
+    "wind_speed_mps": "steady wind speed, m/s",
+    "wind_from_deg": "compass direction the wind blows from, deg",
+    "gust_sigma_mps": "gust standard deviation per axis, m/s (Gauss-Markov)",
+    "gust_tau_s": "gust correlation time, s",
+    "target_sigma_m": "target report position noise per axis, m",
+    "target_sigma_mps": "target report velocity noise per axis, m/s",
+    "target_rate_hz": f"target measurement rate, Hz (default {DEFAULT_TARGET_RATE_HZ:g})",
+    "target_latency_s": "target report latency, s",
+    "target_dropout": "probability a target report is lost, 0..1",
+    "gps_fault_mode": f"what a GPS fault does to the position: {', '.join(GPS_FAULT_MODES)}",
+    "gps_fault_sigma_m": "gps_fault_mode noise: position error per axis, m",
+    "gps_fault_drift_mps": "gps_fault_mode drift: speed the position walks off at, m/s",
+}
+"""The realism keys of ``[sim]``, each with a one-line description (the CLI's help)."""
 
 
 @dataclass(frozen=True)
@@ -256,6 +342,7 @@ class SimSettings:
     surveillance_range_m: float
     seed: int
     weapon_channel: int
+    realism: Realism = field(default_factory=Realism)
 
 
 @dataclass(frozen=True)
@@ -360,6 +447,46 @@ def _weights_from_matrix(t: _Table, key: str, size: int, default: list[list[floa
         t.fail(str(exc).removeprefix("matrix: "), key)
         raise  # unreachable: fail raises
     return tuple(float(v) for v in w), cr
+
+
+def _realism(t: _Table, airframe: Airframe, base: Realism) -> Realism:
+    """The realism keys of a ``[sim]`` table; absent keys keep ``base``'s values."""
+    b = base
+    realism = Realism(
+        bank_tau_s=t.number("bank_tau_s", b.bank_tau_s, ge=0, le=10),
+        nav_tau_s=t.number("nav_tau_s", b.nav_tau_s, gt=0, le=30),
+        wind_speed_mps=t.number("wind_speed_mps", b.wind_speed_mps, ge=0),
+        wind_from_deg=t.number("wind_from_deg", b.wind_from_deg, ge=-360, le=360),
+        gust_sigma_mps=t.number("gust_sigma_mps", b.gust_sigma_mps, ge=0),
+        gust_tau_s=t.number("gust_tau_s", b.gust_tau_s, gt=0, le=3600),
+        target_sigma_m=t.number("target_sigma_m", b.target_sigma_m, ge=0, le=10_000),
+        target_sigma_mps=t.number("target_sigma_mps", b.target_sigma_mps, ge=0, le=500),
+        target_rate_hz=t.number("target_rate_hz", b.target_rate_hz, gt=0, le=50),
+        target_latency_s=t.number("target_latency_s", b.target_latency_s, ge=0, le=10),
+        target_dropout=t.number("target_dropout", b.target_dropout, ge=0, lt=1),
+        gps_fault_mode=t.text("gps_fault_mode", b.gps_fault_mode, GPS_FAULT_MODES),
+        gps_fault_sigma_m=t.number("gps_fault_sigma_m", b.gps_fault_sigma_m, ge=0, le=100_000),
+        gps_fault_drift_mps=t.number("gps_fault_drift_mps", b.gps_fault_drift_mps, ge=0,
+                                     le=1000),
+    )
+    # A wind (with three sigma of gusts) the airframe cannot make headway against.
+    worst = realism.wind_speed_mps + 3.0 * realism.gust_sigma_mps
+    if worst >= airframe.v_min_mps:
+        key = "wind_speed_mps" if realism.wind_speed_mps >= airframe.v_min_mps else \
+            "gust_sigma_mps"
+        t.fail(f"wind + 3 x gusts ({worst:g} m/s) must be below the airframe's v_min_mps "
+               f"({airframe.v_min_mps:g})", key)
+    return realism
+
+
+def with_realism(mission: Mission, values: Mapping[str, Any], source: str) -> Mission:
+    """``mission`` with some of its ``[sim]`` realism keys set (``occupy sim`` flags),
+    validated as the loader validates the file: :class:`MissionError` names ``source`` and
+    the field. ``values`` maps keys of :data:`REALISM_KEYS` to their values."""
+    t = _Table(dict(values), "sim", source)
+    realism = _realism(t, mission.airframe, mission.sim.realism)
+    t.done()
+    return replace(mission, sim=replace(mission.sim, realism=realism))
 
 
 def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
@@ -492,6 +619,9 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         form_up_timeout_s=p.number("form_up_timeout_s", 30.0, ge=0),
         release_interval_s=p.number("release_interval_s", 1.0, ge=0),
         track_timeout_s=p.number("track_timeout_s", 5.0, gt=0),
+        track_filter=p.text("track_filter", "imm", TRACK_FILTERS),
+        track_sigma_m=p.number("track_sigma_m", 30.0, gt=0, le=10_000),
+        track_sigma_mps=p.number("track_sigma_mps", 5.0, gt=0, le=500),
     )
     if planner.safe_distance_m >= planner.optimal_spacing_m:
         p.fail("must be below optimal_spacing_km", "safe_distance_km")
@@ -504,6 +634,7 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         surveillance_range_m=si.number("surveillance_range_km", 200.0, gt=0) * 1000.0,
         seed=si.integer("seed", 1),
         weapon_channel=si.integer("weapon_channel", 1, ge=1, le=16),
+        realism=_realism(si, airframe, Realism()),
     )
     si.done()
 

@@ -23,6 +23,18 @@ Guidance modes (``mode`` array):
 
 Altitude tracks ``cmd_alt_m`` with a first-order lag (``ALT_TAU_S``) and the climb-rate
 limit. Destroyed vehicles (``alive`` False) are frozen and no longer integrated.
+
+Realism (``mission.sim.realism``, all off by default; :class:`sim_link.scene.Scene` sets the
+wind every step):
+
+- the heading loop's time constant ``nav_tau_s`` (the planner assumes
+  :data:`HEADING_TIME_CONSTANT_S`);
+- roll dynamics: with ``bank_tau_s > 0`` the bank angle follows the bank of the commanded
+  turn rate through a first-order lag, and the vehicle turns at ``g tan(bank) / V``;
+- wind: ``wind_xy_mps`` (per vehicle, steady plus gusts) adds to the ground velocity of an
+  airborne vehicle, whose ``v_mps`` is then its airspeed and ``theta_rad`` its heading; the
+  autopilot flies its desired course over the ground with a wind-triangle correction for
+  ``wind_est_xy_mps`` (its estimate of the steady wind), so gusts still push it about.
 """
 
 from __future__ import annotations
@@ -32,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs_occupy.mission import Mission
+from gcs_occupy.mission import DEFAULT_NAV_TAU_S, Mission
 from gcs_occupy.model import GRAVITY_MPS2, max_turn_rate
 from gcs_occupy.model.frames import TWO_PI
 
@@ -41,10 +53,10 @@ MODE_NAMES = ("IDLE", "COURSE", "POINT", "CARROT", "TAKEOFF", "LAND")
 
 ALT_TAU_S = 3.0
 """First-order lag of altitude on its setpoint, seconds."""
-HEADING_TIME_CONSTANT_S = 1.0
-"""Heading loop: turn rate = heading error / this, up to the turn-rate limit. The planner's
-``course_lead_s`` assumes the same law (a course ``theta + u tau`` ahead makes the autopilot
-turn at ``u``)."""
+HEADING_TIME_CONSTANT_S = DEFAULT_NAV_TAU_S
+"""Heading loop: turn rate = heading error / this, up to the turn-rate limit, unless the
+mission's ``[sim] nav_tau_s`` says otherwise. The planner's ``course_lead_s`` assumes the same
+law (a course ``theta + u tau`` ahead makes the autopilot turn at ``u``)."""
 LOITER_GAIN = 2.0
 """How sharply the loiter law converges on its circle."""
 TURN_RADIUS_MARGIN = 1.1
@@ -72,6 +84,8 @@ class UnicycleRow:
     v_max: float
     a_max: float
     u_max: float
+    wind_xy_mps: tuple[float, float] = (0.0, 0.0)
+    """Added to its ground velocity when the fleet has a wind (``FleetState.wind_xy_mps``)."""
 
 
 @dataclass
@@ -107,6 +121,18 @@ class FleetState:
     """Whether the current position target has been reached (POINT mode loiters then)."""
     distance_m: FloatArray = field(default_factory=lambda: np.zeros(0))
     """Distance flown so far, per vehicle (for the battery model)."""
+    nav_tau_s: float = HEADING_TIME_CONSTANT_S
+    """Heading loop time constant: commanded turn rate = heading error / this."""
+    bank_tau_s: float = 0.0
+    """Bank-angle time constant; 0: the turn rate follows its command at once."""
+    bank_angle_rad: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """The bank angle (positive: turning counter-clockwise), integrated when
+    ``bank_tau_s > 0``."""
+    wind_xy_mps: FloatArray | None = None
+    """(n, 2) wind at each vehicle, east and north, m/s; None: calm."""
+    wind_est_xy_mps: tuple[float, float] | None = None
+    """The autopilots' estimate of the steady wind (east, north), which their course
+    keeping corrects for; None: no correction."""
 
     @property
     def n(self) -> int:
@@ -124,7 +150,7 @@ class FleetState:
             climb_max_mps=np.full(n, 5.0), mode=np.full(n, COURSE, dtype=np.int64),
             cmd_speed_mps=z.copy(), cmd_course_rad=z.copy(), cmd_x_m=z.copy(),
             cmd_y_m=z.copy(), cmd_radius_m=z.copy(), cmd_dir=np.ones(n), cmd_alt_m=z.copy(),
-            arrived=np.zeros(n, bool), distance_m=z.copy(),
+            arrived=np.zeros(n, bool), distance_m=z.copy(), bank_angle_rad=z.copy(),
         )
 
     @classmethod
@@ -138,6 +164,8 @@ class FleetState:
         s.accel_max_mps2[:] = af.accel_max_mps2
         s.bank_max_rad[:] = af.bank_max_rad
         s.climb_max_mps[:] = af.climb_rate_max_mps
+        s.nav_tau_s = mission.sim.realism.nav_tau_s
+        s.bank_tau_s = mission.sim.realism.bank_tau_s
         for i, u in enumerate(mission.uavs):
             s.x_m[i], s.y_m[i], s.theta_rad[i] = u.x_m, u.y_m, u.theta_rad
             s.cmd_course_rad[i] = u.theta_rad
@@ -280,13 +308,21 @@ class FleetState:
         if COURSE in present:
             desired = (self.cmd_course_rad if len(present) == 1 else
                        np.where(mode == COURSE, self.cmd_course_rad, desired))
+        west = self.wind_est_xy_mps
+        if west is not None:
+            # The desired course over the ground -> the heading that flies it (wind triangle:
+            # the crosswind component cancelled by a crab of asin(w_cross / V)).
+            w_cross = west[1] * np.cos(desired) - west[0] * np.sin(desired)
+            desired = desired - np.arcsin(np.clip(w_cross / v_eff, -1.0, 1.0))
         # wrap_pi(desired - theta), inlined.
         error = np.mod(desired - theta + np.pi, TWO_PI)
         error = np.where(error >= TWO_PI, 0.0, error) - np.pi
-        u = u_ff + np.minimum(np.maximum(error / HEADING_TIME_CONSTANT_S, -u_max), u_max)
+        u = u_ff + np.minimum(np.maximum(error / self.nav_tau_s, -u_max), u_max)
         straight = present & {TAKEOFF, LAND, IDLE}
         if straight:
             u = np.where((mode == TAKEOFF) | (mode == LAND) | (mode == IDLE), 0.0, u)
+        if self.bank_tau_s > 0.0:
+            u = self._bank_lag(u, v_eff, dt_s)
         speed_cmd = self.cmd_speed_mps
         if LAND in present:
             speed_cmd = np.where(mode == LAND, v_min, speed_cmd)
@@ -314,6 +350,12 @@ class FleetState:
         new_y = uy + dt_s * uv * np.sin(uth)
         new_theta = np.mod(uth + dt_s * uu, TWO_PI)
         new_theta = np.where(new_theta >= TWO_PI, 0.0, new_theta)
+        wind = self.wind_xy_mps
+        if wind is not None:
+            if extra is not None:
+                wind = np.vstack([wind, extra.wind_xy_mps])
+            new_x = new_x + dt_s * wind[:, 0]
+            new_y = new_y + dt_s * wind[:, 1]
         if extra is None:
             extra_row = None
         else:
@@ -354,6 +396,8 @@ class FleetState:
         if np.count_nonzero(new_ground):
             u = np.where(new_ground, 0.0, u)
             turn_rate = np.minimum(np.maximum(u, -u_max), u_max)
+            if self.bank_tau_s > 0.0:
+                self.bank_angle_rad = np.where(new_ground, 0.0, self.bank_angle_rad)
 
         if np.count_nonzero(alive) == n:
             self.distance_m += np.hypot(new_x - x, new_y - y)
@@ -378,7 +422,54 @@ class FleetState:
             self.mode = np.where(stopped, IDLE, mode)
         return extra_row
 
+    def _bank_lag(self, u_cmd: FloatArray, v_eff: FloatArray, dt_s: float) -> FloatArray:
+        """Roll dynamics: the bank angle moves toward the bank of the commanded turn rate
+        (clipped to the bank limit) as a first-order lag of ``bank_tau_s`` (exact for a
+        command held over the step); returns the turn rate that bank flies."""
+        bank_max = self.bank_max_rad
+        bank_cmd = np.clip(np.arctan(v_eff * u_cmd / GRAVITY_MPS2), -bank_max, bank_max)
+        keep = math.exp(-dt_s / self.bank_tau_s)
+        bank = bank_cmd + (self.bank_angle_rad - bank_cmd) * keep
+        # A destroyed vehicle's bank is frozen with it.
+        self.bank_angle_rad = np.where(self.alive, bank, self.bank_angle_rad)
+        turn_rate: FloatArray = GRAVITY_MPS2 * np.tan(bank) / v_eff
+        return turn_rate
+
     def bank_rad(self) -> FloatArray:
         """Bank angle of a coordinated turn at the current turn rate and speed."""
         bank: FloatArray = np.arctan(self.v_mps * self.turn_rate_radps / 9.80665)
         return bank
+
+
+class WindField:
+    """The wind at each vehicle and at the target: the mission's steady wind plus gusts.
+
+    Gusts are a first-order Gauss-Markov process per axis and per aircraft (rows ``0..n-1``
+    the fleet, row ``n`` the target; aircraft kilometres apart feel independent gusts):
+    ``g += -g dt / tau + sigma sqrt(2 dt / tau) w``, here in its exact discrete form
+    ``g_k+1 = a g_k + sigma sqrt(1 - a^2) w_k``, ``a = exp(-dt / tau)``, started from its
+    stationary distribution, so ``g`` has standard deviation ``sigma`` at every time.
+    """
+
+    def __init__(self, steady_xy_mps: tuple[float, float], gust_sigma_mps: float,
+                 gust_tau_s: float, n: int, rng: np.random.Generator) -> None:
+        self.steady_xy_mps = np.array(steady_xy_mps, dtype=float)
+        self.sigma_mps = gust_sigma_mps
+        self.tau_s = gust_tau_s
+        self.rng = rng
+        self.gust_xy_mps = (gust_sigma_mps * rng.standard_normal((n + 1, 2))
+                            if gust_sigma_mps > 0.0 else np.zeros((n + 1, 2)))
+        self._a: tuple[float, float, float] | None = None  # (dt, a, sqrt(1 - a^2))
+
+    def step(self, dt_s: float) -> FloatArray:
+        """Advance the gusts by ``dt_s``; the wind ``(n + 1, 2)`` (east, north) for the step."""
+        if self.sigma_mps > 0.0:
+            if self._a is None or self._a[0] != dt_s:
+                a = math.exp(-dt_s / self.tau_s)
+                self._a = (dt_s, a, math.sqrt(1.0 - a * a))
+            _, a, b = self._a
+            self.gust_xy_mps = (a * self.gust_xy_mps
+                                + self.sigma_mps * b * self.rng.standard_normal(
+                                    self.gust_xy_mps.shape))
+        wind: FloatArray = self.steady_xy_mps + self.gust_xy_mps
+        return wind

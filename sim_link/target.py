@@ -7,16 +7,23 @@ Motions (``mission.enemy.motion``):
 - ``weave``: a sinusoidal turn rate of amplitude ``turn_rate_deg_s`` (or the bank limit
   when that is 0) and period ``weave_period_s``.
 - ``pursue``: turns at up to its bank limit toward the nearest live UAV.
+
+How the vehicles see it: :class:`TargetReport` (ground track and ground speed, as ADS-B
+reports them). Exact, every physics step, unless the mission's realism asks for a
+:class:`TargetSensor`: measurements at ``target_rate_hz`` with Gaussian position and
+velocity noise, each lost with ``target_dropout`` probability, and reported
+``target_latency_s`` after it was taken.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from gcs_occupy.mission import Enemy
+from gcs_occupy.mission import Enemy, Realism
 from gcs_occupy.model import max_turn_rate, unicycle_step, wrap_pi
 
 from .physics import UnicycleRow
@@ -102,3 +109,69 @@ class Target:
         self.x_m, self.y_m, self.theta_rad, self.v_mps = (float(c) for c in new)
         self.u_radps = u
         self.t_s += dt_s
+
+
+@dataclass(frozen=True)
+class TargetReport:
+    """The target as the vehicles report it: position, ground track (math heading of the
+    ground velocity) and ground speed at ``t_obs_s``. ``seq`` grows with every new report,
+    so a forwarder sends each one once."""
+
+    seq: int
+    t_obs_s: float
+    x_m: float
+    y_m: float
+    alt_m: float
+    theta_rad: float
+    v_mps: float
+
+
+def report_of(seq: int, t_s: float, x_m: float, y_m: float, alt_m: float, vx_mps: float,
+              vy_mps: float) -> TargetReport:
+    """A report from a ground velocity ``(east, north)``."""
+    theta = math.atan2(vy_mps, vx_mps) % (2.0 * math.pi)
+    return TargetReport(seq, t_s, x_m, y_m, alt_m, theta, math.hypot(vx_mps, vy_mps))
+
+
+class TargetSensor:
+    """The target measured at a rate, with noise, dropouts and latency; seeded.
+
+    :meth:`step` after each physics step: a measurement is due every ``1 / target_rate_hz``
+    (the first at the first step); each draws its dropout and its four noise values (east,
+    north position; east, north velocity) whether or not it is lost, so the draws do not
+    depend on the dropout rate. A kept measurement becomes :attr:`current`
+    ``target_latency_s`` later.
+    """
+
+    def __init__(self, realism: Realism, rng: np.random.Generator) -> None:
+        self.interval_s = 1.0 / realism.target_rate_hz
+        self.sigma_m = realism.target_sigma_m
+        self.sigma_mps = realism.target_sigma_mps
+        self.latency_s = realism.target_latency_s
+        self.dropout = realism.target_dropout
+        self.rng = rng
+        self.next_s = 0.0
+        self.taken = 0
+        self.dropped = 0
+        self.current: TargetReport | None = None
+        self._pending: deque[tuple[float, TargetReport]] = deque()
+
+    def step(self, t_s: float, target: Target, v_ground_xy_mps: tuple[float, float]) -> None:
+        """Measure the target if one is due at ``t_s``; deliver what is ``latency_s`` old."""
+        if target.alive and t_s + 1e-9 >= self.next_s:
+            self.next_s = max(self.next_s + self.interval_s, t_s)
+            self.taken += 1
+            lost = float(self.rng.random()) < self.dropout
+            n = self.rng.standard_normal(4)
+            if lost:
+                self.dropped += 1
+            else:
+                sp, sv = self.sigma_m, self.sigma_mps
+                self._pending.append((t_s + self.latency_s, report_of(
+                    self.taken, t_s, target.x_m + sp * float(n[0]),
+                    target.y_m + sp * float(n[1]), target.alt_m,
+                    v_ground_xy_mps[0] + sv * float(n[2]),
+                    v_ground_xy_mps[1] + sv * float(n[3]))))
+        pending = self._pending
+        while pending and pending[0][0] <= t_s + 1e-9:
+            self.current = pending.popleft()[1]

@@ -9,6 +9,12 @@ and the next due time as ``(n_streams, n_vehicles)`` numpy arrays, so finding wh
 across a large fleet is one comparison. ``SET_MESSAGE_INTERVAL`` and
 ``REQUEST_DATA_STREAM`` change these intervals.
 
+Positions and velocities are what the vehicles' navigation says (``Scene.reported_xy``,
+``Scene.ground_velocity``): the truth unless a GPS fault degrades it, over the ground in wind
+(``hdg``, ATTITUDE's yaw and VFR_HUD's ``heading`` stay the heading, VFR_HUD's ``airspeed``
+the airspeed). ADSB_VEHICLE forwards the scene's target report; each vehicle forwards each
+report once.
+
 Values are clamped to their MAVLink field types (a 450 m/s vehicle does not fit the
 int16 cm/s velocity of GLOBAL_POSITION_INT: it is clipped; use LOCAL_POSITION_NED or
 VFR_HUD for speeds above 327 m/s).
@@ -22,11 +28,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gcs_occupy.mission import Mission
+from gcs_occupy.mission import DEFAULT_TARGET_RATE_HZ, Mission
 from gcs_occupy.model import theta_to_yaw
 
 from .geodesy import PlanningGeodetic
 from .physics import FleetState
+from .scene import Scene
 from .target import Target
 
 Outbound = tuple[int, str, dict[str, Any]]
@@ -77,9 +84,9 @@ DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
 DATA_STREAM_GROUPS[0] = tuple(dict.fromkeys(m for g in DATA_STREAM_GROUPS.values() for m in g))
 
 
-ADSB_RATE_HZ = 2.0
+ADSB_RATE_HZ = DEFAULT_TARGET_RATE_HZ
 """How often each vehicle forwards the target as ADSB_VEHICLE (the in-process runner feeds
-its track table at the same rate)."""
+its track table at the same rate): the newest report it has not forwarded yet."""
 
 
 def default_rates_hz(telemetry_rate_hz: float) -> dict[str, float]:
@@ -159,6 +166,8 @@ class TelemetrySource(Protocol):
     geodetic: PlanningGeodetic
 
     @property
+    def scene(self) -> Scene: ...
+    @property
     def t_s(self) -> float: ...
     @property
     def boot_ms(self) -> int: ...
@@ -170,7 +179,7 @@ class TelemetrySource(Protocol):
     def gps_bad(self) -> np.ndarray: ...
     @property
     def autopilots(self) -> Sequence[VehicleFields]: ...
-    def adsb_fields(self) -> dict[str, Any]: ...
+    def adsb_fields(self) -> tuple[int, dict[str, Any]] | None: ...
 
 
 class Builders:
@@ -180,13 +189,15 @@ class Builders:
         self.world = world
         self._geo_t = -1.0
         self._geo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._adsb_seq = np.full(world.state.n, -1)  # the last report each vehicle forwarded
 
     def geodetic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lat_deg, lon_deg, alt_amsl_m of every vehicle, cached per physics step."""
         w = self.world
         if self._geo is None or self._geo_t != w.t_s or self._geo[0].shape[0] != w.state.n:
             s = w.state
-            lat, lon, alt = w.geodetic(np.atleast_1d(s.x_m), np.atleast_1d(s.y_m),
+            x, y = w.scene.reported_xy()
+            lat, lon, alt = w.geodetic(np.atleast_1d(x), np.atleast_1d(y),
                                        np.atleast_1d(s.alt_m))
             self._geo = (lat, lon, alt)
             self._geo_t = w.t_s
@@ -236,8 +247,10 @@ class Builders:
         rel_mm = _clip_int(np.round((s.alt_m[idx] - w.home_alt_m[idx]) * 1000.0), -(2**31),
                            2**31 - 1)
         th, v = s.theta_rad[idx], s.v_mps[idx]
-        vn = _clip_int(np.round(100.0 * v * np.sin(th)), -INT16_MAX, INT16_MAX)
-        ve = _clip_int(np.round(100.0 * v * np.cos(th)), -INT16_MAX, INT16_MAX)
+        gv = w.scene.ground_velocity()
+        v_n, v_e = (v * np.sin(th), v * np.cos(th)) if gv is None else (gv[1][idx], gv[0][idx])
+        vn = _clip_int(np.round(100.0 * v_n), -INT16_MAX, INT16_MAX)
+        ve = _clip_int(np.round(100.0 * v_e), -INT16_MAX, INT16_MAX)
         vd = _clip_int(np.round(-100.0 * s.climb_mps[idx]), -INT16_MAX, INT16_MAX)
         hdg = _clip_int(np.round(np.degrees(theta_to_yaw(th)) * 100.0) % 36000, 0, 35999)
         boot = w.boot_ms
@@ -253,9 +266,12 @@ class Builders:
         lat_i = _clip_int(np.round(lat[idx] * 1e7), -900000000, 900000000)
         lon_i = _clip_int(np.round(lon[idx] * 1e7), -1800000000, 1800000000)
         alt_mm = _clip_int(np.round(alt[idx] * 1000.0), -(2**31), 2**31 - 1)
-        vel = _clip_int(np.round(100.0 * s.v_mps[idx]), 0, UINT16_MAX - 1)
-        cog = _clip_int(np.round(np.degrees(theta_to_yaw(s.theta_rad[idx])) * 100.0) % 36000,
-                        0, 35999)
+        speed, course = s.v_mps[idx], s.theta_rad[idx]
+        gv = w.scene.ground_velocity()
+        if gv is not None:
+            speed, course = np.hypot(gv[0][idx], gv[1][idx]), np.arctan2(gv[1][idx], gv[0][idx])
+        vel = _clip_int(np.round(100.0 * speed), 0, UINT16_MAX - 1)
+        cog = _clip_int(np.round(np.degrees(theta_to_yaw(course)) * 100.0) % 36000, 0, 35999)
         t_us = int(w.t_s * 1e6)
         for k, i in enumerate(idx.tolist()):
             bad = w.gps_bad[i]
@@ -265,10 +281,14 @@ class Builders:
                 "vel": vel[k], "cog": cog[k], "satellites_visible": 3 if bad else 14}))
 
     def b_local_position_ned(self, idx: np.ndarray, out: list[Outbound]) -> None:
-        s = self.world.state
+        scene = self.world.scene
+        s = scene.state
         th, v = s.theta_rad[idx], s.v_mps[idx]
-        xs, ys, zs = s.y_m[idx].tolist(), s.x_m[idx].tolist(), (-s.alt_m[idx]).tolist()
-        vxs, vys = (v * np.sin(th)).tolist(), (v * np.cos(th)).tolist()
+        east, north = scene.reported_xy()
+        xs, ys, zs = north[idx].tolist(), east[idx].tolist(), (-s.alt_m[idx]).tolist()
+        gv = scene.ground_velocity()
+        vxs, vys = ((v * np.sin(th)).tolist(), (v * np.cos(th)).tolist()) if gv is None else (
+            gv[1][idx].tolist(), gv[0][idx].tolist())
         vzs = (-s.climb_mps[idx]).tolist()
         boot = self.world.boot_ms
         for k, i in enumerate(idx.tolist()):
@@ -298,12 +318,14 @@ class Builders:
         _, _, alt = self.geodetic()
         heading = _clip_int(np.round(np.degrees(theta_to_yaw(s.theta_rad[idx]))) % 360, 0, 359)
         speeds = s.v_mps[idx].tolist()
+        gv = w.scene.ground_velocity()
+        ground = speeds if gv is None else np.hypot(gv[0][idx], gv[1][idx]).tolist()
         alts = alt[idx].tolist()
         climbs = s.climb_mps[idx].tolist()
         for k, i in enumerate(idx.tolist()):
             throttle = 0 if s.on_ground[i] and not w.autopilots[i].armed else 60
             out.append((i, "VFR_HUD", {
-                "airspeed": speeds[k], "groundspeed": speeds[k], "heading": heading[k],
+                "airspeed": speeds[k], "groundspeed": ground[k], "heading": heading[k],
                 "throttle": throttle, "alt": alts[k], "climb": climbs[k]}))
 
     def b_altitude(self, idx: np.ndarray, out: list[Outbound]) -> None:
@@ -334,6 +356,11 @@ class Builders:
         seen = idx[d <= w.mission.sim.surveillance_range_m]
         if seen.size == 0:
             return
-        fields = w.adsb_fields()
+        report = w.adsb_fields()
+        if report is None:
+            return
+        seq, fields = report
+        seen = seen[self._adsb_seq[seen] < seq]  # each report forwarded once per vehicle
+        self._adsb_seq[seen] = seq
         for i in seen.tolist():
             out.append((i, "ADSB_VEHICLE", fields))

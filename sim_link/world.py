@@ -211,22 +211,26 @@ class World:
         return self.to_geodetic(float(self.home_x_m[i]), float(self.home_y_m[i]),
                                 float(self.home_alt_m[i]))
 
-    def adsb_fields(self) -> dict[str, Any]:
-        """The target as an ADSB_VEHICLE report (shared by every reporting vehicle)."""
-        if self._adsb_t != self.t_s:
+    def adsb_fields(self) -> tuple[int, dict[str, Any]] | None:
+        """The scene's report of the target as ADSB_VEHICLE fields (shared by every
+        reporting vehicle), with the report's ``seq``; None before the first report."""
+        rep = self.scene.target_report()
+        if rep is None:
+            return None
+        if self._adsb_t != rep.seq:
             tg = self.target
-            lat, lon, amsl = self.to_geodetic(tg.x_m, tg.y_m, tg.alt_m)
-            hdg = round(float(np.degrees(theta_to_yaw(tg.theta_rad))) * 100.0) % 36000
+            lat, lon, amsl = self.to_geodetic(rep.x_m, rep.y_m, rep.alt_m)
+            hdg = round(float(np.degrees(theta_to_yaw(rep.theta_rad))) * 100.0) % 36000
             self._adsb = {
                 "ICAO_address": tg.icao_address & 0xFFFFFF, "lat": round(lat * 1e7),
                 "lon": round(lon * 1e7), "altitude_type": 1,
                 "altitude": round(amsl * 1000.0), "heading": hdg,
-                "hor_velocity": min(round(tg.v_mps * 100.0), 65534), "ver_velocity": 0,
+                "hor_velocity": min(round(rep.v_mps * 100.0), 65534), "ver_velocity": 0,
                 "callsign": tg.name.encode("ascii", errors="replace")[:8], "emitter_type": 7,
                 "tslc": 1, "flags": 1 | 2 | 4 | 8 | 16, "squawk": 0,
             }
-            self._adsb_t = self.t_s
-        return self._adsb
+            self._adsb_t = rep.seq
+        return rep.seq, self._adsb
 
     # -- the step -----------------------------------------------------------------------
 
