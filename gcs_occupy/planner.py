@@ -96,7 +96,7 @@ from .model import (
     formation_slot,
     max_turn_rate,
     score_fleet,
-    situation_index,
+    situation_pair,
     total_advantage,
     vsg_turn_rate,
     wrap_pi,
@@ -240,6 +240,10 @@ _RUN_IN_RAD = np.radians(np.arange(30.0, 150.01, 10.0))
 _TURN_FRACTION = np.array([1.0, 0.75, 0.5])
 _OPT_HEADING = np.repeat(_RUN_IN_RAD, _TURN_FRACTION.size)  # (J,)
 _OPT_FRACTION = np.tile(_TURN_FRACTION, _RUN_IN_RAD.size)  # (J,)
+#: The signed turn rates of one UAV's options, rows (fraction, sign +/-) of _run_in's table:
+#: option j turns at _TURN_FRACTION[j % 3], its row is _OPT_RATE_ROW[j] (+1 turning right).
+_RATE_SIGN = np.array([1.0, -1.0])
+_OPT_RATE_ROW = np.tile(np.arange(_TURN_FRACTION.size) * _RATE_SIGN.size, _RUN_IN_RAD.size)
 _PREDICT_DT_S = 1.0
 _PREDICT_HORIZON_S = 80.0
 _PREDICT_T = np.arange(0.0, _PREDICT_HORIZON_S, _PREDICT_DT_S)  # (K,)
@@ -269,6 +273,18 @@ class _RunIn:
     fraction: FloatArray  # (n,) chosen turn-rate fraction
     hit_xy: FloatArray  # (n, 2) hit point in the target frame
     hit_P: FloatArray  # (n,)
+
+
+def _arc_planes(psi: FloatArray, psi0: FloatArray, radius: FloatArray) -> FloatArray:
+    """(..., 4, K) planes of a turn at heading ``psi`` (..., K) from ``psi0``: its x and y
+    offsets ``radius (sin psi - sin psi0)``, ``radius (cos psi0 - cos psi)``, cos and sin."""
+    out = np.empty((*psi.shape[:-1], 4, psi.shape[-1]))
+    cos, sin = out[..., 2, :], out[..., 3, :]
+    np.cos(psi, out=cos)
+    np.sin(psi, out=sin)
+    np.multiply(radius, np.subtract(sin, np.sin(psi0)), out=out[..., 0, :])
+    np.multiply(radius, np.subtract(np.cos(psi0), cos), out=out[..., 1, :])
+    return out
 
 
 def _xy(a: FloatArray) -> tuple[float, float]:
@@ -825,25 +841,36 @@ class Planner:
             return out
         mission, af, e, pr = self.mission, self.mission.airframe, self.mission.enemy, self.params
         rel_xy, psi0, v_mps, prev = rel_xy[sel], psi0[sel], v_mps[sel], prev[sel]
+        s = sel.size
         heading = -side * _OPT_HEADING  # toward the track: sin(heading) has the sign of -side
         cos_h, sin_h = np.cos(heading), np.sin(heading)
-        rate = _OPT_FRACTION[None, :] * max_turn_rate(v_mps, af.bank_max_rad)[:, None]  # (s,J)
+        u_max = max_turn_rate(v_mps, af.bank_max_rad)
+        rate = _OPT_FRACTION[None, :] * u_max[:, None]  # (s, J)
         t = _PREDICT_T[None, None, :]
         turn = wrap_pi(heading[None, :] - psi0[:, None])  # (s, J)
-        w = np.where(turn >= 0.0, rate, -rate)[..., None]  # signed turn rate
-        tau = (np.abs(turn) / rate)[..., None]
+        w = np.where(turn >= 0.0, rate, -rate)  # signed turn rate
+        tau = np.abs(turn) / rate
         p0 = psi0[:, None, None]
-        psi_arc = p0 + w * np.minimum(t, tau)
-        radius = v_mps[:, None, None] / w
-        cos_a, sin_a = np.cos(psi_arc), np.sin(psi_arc)
-        straight = af.v_max_mps * np.maximum(t - tau, 0.0)
-        x = (radius * (sin_a - np.sin(p0)) + straight * cos_h[None, :, None]
+        # The arc, psi(t) = psi0 + w min(t, tau). While turning (t < tau) it depends on the
+        # option only through its signed rate, one of the R = 2 len(_TURN_FRACTION) rows of
+        # a table per UAV, so the sines and cosines (most of the cost) are taken over (s, R,
+        # K) and once per option at the end of its turn instead of over (s, J, K): the same
+        # numbers. Planes: the arc's x and y offsets, then cos and sin of the heading.
+        w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
+                  * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)  # (s, R, 1)
+        table = _arc_planes(p0 + w_rate * t, p0, v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
+        end = _arc_planes(p0 + w[..., None] * tau[..., None], p0,
+                          v_mps[:, None, None] / w[..., None])  # (s, J, 4, 1)
+        end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
+        end[:, :, 3, 0] = sin_h
+        rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
+        paths = table[np.arange(s)[:, None], rate_row]  # (s, J, 4, K)
+        np.copyto(paths, end, where=(t >= tau[..., None])[:, :, None, :])
+        arc_x, arc_y, cos_p, sin_p = (paths[:, :, q] for q in range(4))
+        straight = af.v_max_mps * np.maximum(t - tau[..., None], 0.0)
+        x = (arc_x + straight * cos_h[None, :, None]
              + (rel_xy[:, 0, None, None] - target_v_mps * t))
-        y = (radius * (np.cos(p0) - cos_a) + straight * sin_h[None, :, None]
-             + rel_xy[:, 1, None, None])
-        turning = t < tau
-        cos_p = np.where(turning, cos_a, cos_h[None, :, None])
-        sin_p = np.where(turning, sin_a, sin_h[None, :, None])
+        y = arc_y + straight * sin_h[None, :, None] + rel_xy[:, 1, None, None]
 
         # Sector tests without arctan2: off-nose < half  <=>  x > D cos(half).
         dist = np.hypot(x, y)
@@ -873,10 +900,10 @@ class Planner:
         # are evaluated in the target frame (target at the origin, heading 0).
         att = np.stack([hx, hy, hpsi, np.full_like(hx, af.v_max_mps)], -1)
         tgt = np.array([0.0, 0.0, 0.0, target_v_mps])
-        ours = situation_index(att, tgt, pr.ours_missile_range_m, pr.ours_radar_range_m,
-                               pr.situation_weights, 0.0)
-        theirs = situation_index(tgt, att, pr.enemy_missile_range_m, pr.enemy_radar_range_m,
-                                 pr.enemy_situation_weights, 0.0)
+        ours, theirs = situation_pair(
+            att, tgt, (pr.ours_missile_range_m, pr.ours_radar_range_m),
+            (pr.enemy_missile_range_m, pr.enemy_radar_range_m), pr.situation_weights,
+            pr.enemy_situation_weights)
         w_hit = total_advantage(self._relative_T(n), ours.S, pr.b1, pr.b2)
         # P of the hit point against this cycle's candidates (the same span as sc.P).
         lo = np.minimum(np.nanmin(sc.candidate_W, axis=-1), sc.W)[sel]

@@ -19,6 +19,7 @@ from gcs_occupy.model import (
     range_advantage,
     situation_from_geometry,
     situation_index,
+    situation_pair,
     speed_advantage,
 )
 
@@ -364,3 +365,24 @@ def test_situation_from_geometry_matches_situation_index(
     s = situation_index(a, d, *ranges, w, h)
     for name in ("Ta", "Tr", "Tv", "Tsd", "S"):
         assert float(getattr(g, name)) == pytest.approx(float(getattr(s, name)), abs=1e-12)
+
+
+@PROPERTY
+@given(st.lists(st.tuples(states(), heights), min_size=1, max_size=6), states(), heights,
+       range_pairs(), range_pairs(), weights4, weights4)
+def test_situation_pair_is_two_situation_index_calls(
+    rows: list[tuple[np.ndarray, float]], d: np.ndarray, hd: float,
+    ranges: tuple[float, float], defender_ranges: tuple[float, float],
+    w: tuple[float, ...], wd: tuple[float, ...],
+) -> None:
+    # Fleet rows (n, 4) against one defender (4,): both directions in one pass, the same
+    # numbers as the two calls, bit for bit (the planner's decisions rest on them).
+    a = np.array([r[0] for r in rows])
+    h = np.array([r[1] for r in rows])
+    ours, theirs = situation_pair(a, d, ranges, defender_ranges, w, wd, h, hd)
+    want_ours = situation_index(a, d, *ranges, w, h)
+    want_theirs = situation_index(d, a, *defender_ranges, wd, hd)
+    for got, want in ((ours, want_ours), (theirs, want_theirs)):
+        for name in ("Ta", "Tr", "Tv", "Tsd", "S"):
+            assert np.array_equal(getattr(got, name), getattr(want, name)), name
+            assert getattr(got, name).shape == (len(rows),)

@@ -34,6 +34,7 @@ from .indices import (
     range_advantage,
     situation_from_geometry,
     situation_index,
+    situation_pair,
     speed_advantage,
 )
 from .scoring import FleetScores, ScoringParams, candidate_points, score_fleet
@@ -85,6 +86,7 @@ __all__ = [
     "score_fleet",
     "situation_from_geometry",
     "situation_index",
+    "situation_pair",
     "speed_advantage",
     "theta_to_yaw",
     "time_to_reach",

@@ -148,3 +148,39 @@ def situation_index(
     return situation_from_geometry(
         distance, q, phi, speed_ratio, missile_range_m, radar_range_m, weights, height_m
     )
+
+
+def situation_pair(
+    attacker: ArrayLike,
+    defender: ArrayLike,
+    ranges_m: tuple[float, float],
+    defender_ranges_m: tuple[float, float],
+    weights: ArrayLike,
+    defender_weights: ArrayLike,
+    height_m: ArrayLike = 0.0,
+    defender_height_m: ArrayLike = 0.0,
+) -> tuple[Situation, Situation]:
+    """``situation_index`` both ways in one vectorised pass: the attacker's indices over the
+    defender, and the defender's over the attacker (its threat), the same numbers as two calls.
+
+    attacker, defender: kinematic states (..., 4) that broadcast; ``ranges_m`` (missile,
+    radar), ``weights`` (4,) and ``height_m`` are the attacker's, the ``defender_*`` ones
+    the defender's. Each result has the broadcast shape of the two states.
+    """
+    a = as_float(attacker)[..., :4]
+    d = as_float(defender)[..., :4]
+    shape = np.broadcast_shapes(a.shape, d.shape)
+    pair = np.empty((2, *shape))
+    pair[0] = a
+    pair[1] = d
+    lead = (2,) + (1,) * (len(shape) - 1)  # one value per direction, broadcast over the rest
+    height = np.empty((2, *shape[:-1]))
+    height[0] = height_m
+    height[1] = defender_height_m
+    w = np.stack([as_float(weights), as_float(defender_weights)], -1).reshape(4, *lead)
+    both = situation_index(
+        pair, pair[::-1], np.array([ranges_m[0], defender_ranges_m[0]]).reshape(lead),
+        np.array([ranges_m[1], defender_ranges_m[1]]).reshape(lead), w, height)
+    ours, theirs = (Situation(*(getattr(both, f)[k] for f in ("Ta", "Tr", "Tv", "Tsd", "S")))
+                    for k in (0, 1))
+    return ours, theirs

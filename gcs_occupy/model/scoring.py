@@ -21,7 +21,7 @@ from .indices import (
     aspect_angles,
     distance_advantage,
     range_advantage,
-    situation_index,
+    situation_pair,
     speed_advantage,
 )
 from .tracking import pseudo_point
@@ -315,8 +315,8 @@ def score_fleet(
     tgt_b = tgt[:, None, :4]  # (k, 1, 4)
 
     # Where we are now: indices over the target, and the target's threat to us.
-    now = situation_index(uav_b, tgt_b, *ours_r, ours_w, uav[None, :, ALT])
-    threat_now = situation_index(tgt_b, uav_b, *enemy_r, enemy_w, tgt[:, None, ALT])
+    now, threat_now = situation_pair(uav_b, tgt_b, ours_r, enemy_r, ours_w, enemy_w,
+                                     uav[None, :, ALT], tgt[:, None, ALT])
     px, py, m = pseudo_point(
         uav_b, tgt_b, params.enemy_radar_width_rad, params.sector_margin_beta,
         params.pseudo_range_factor_K, params.enemy_radar_range_m, params.ours_missile_range_m,
