@@ -60,6 +60,13 @@ def test_seeded_fuzz_changes_nothing_the_mission_decides(paper_lockstep_run: Run
         assert report["kill_t_s"] == ref["kill_t_s"]
         assert _releases(report) == _releases(ref)
         assert report["losses"] == ref["losses"] == []
+        trust = report["trust"]
+        assert trust["handler_errors"] == 0  # no handler raised on any frame
+        if r["signing"]:  # refused before any handler: unsigned, and signed by no key
+            assert trust["signing_unsigned_rejected"] > 0.3 * r["sent"], trust
+            assert trust["signing_bad_signature_rejected"] > 0.05 * r["sent"], trust
+        else:
+            assert trust["bad_frames"] > 0 and trust["sysid_conflict_msgs"] > 0, trust
     unsigned = [r for r in runs if not r["signing"]]
     extra = sum(r["parsed_messages"] for r in unsigned) - len(unsigned) * unfuzzed_parsed
     assert extra > 0.3 * sum(r["sent"] for r in unsigned), (extra, unfuzzed_parsed)
