@@ -477,7 +477,8 @@ class Engagement:
         live_xy = live_xy[~np.isnan(live_xy).any(axis=1)]
         escaped = tg is not None and not tg.destroyed and target_escaped(
             live_xy, (tg.x_m, tg.y_m, tg.theta_rad, tg.v_mps),
-            self.mission.airframe.v_max_mps, self.mission.sim.surveillance_range_m)
+            self.mission.airframe.v_max_mps, self.mission.sim.surveillance_range_m,
+            self.mission.enemy.motion)
         state = ExitState(
             t_s=t, duration_s=self.options.max_duration_s or self.mission.duration_s,
             aborted=decision.phase is Phase.ABORT, kill_t_s=self.kill_t,
@@ -702,7 +703,8 @@ class BundledFleet:
                  folder: Path) -> None:
         self.truth_path = folder / "truth.json"
         self.args = [sys.executable, "-m", "sim_link", mission_path,
-                     "--ports", ",".join(map(str, ports)),
+                     *(["--shared"] if len(ports) == 1 else []), "--ports",
+                     ",".join(map(str, ports)),
                      "--event-log", str(folder / "fleet_events.jsonl"),
                      "--truth", str(self.truth_path)]
         speed = "max" if math.isinf(options.speedup) else repr(options.speedup)
@@ -832,7 +834,10 @@ async def run_mission(options: RunOptions,
                                         tlog=recorder.tlog, on_judgement=run.on_judgement)
         urls = list(options.connect)
         if not urls:
-            ports = free_udp_ports(len(mission.uavs))
+            # pymavlink: the whole fleet on one port (one datagram a step each way, told
+            # apart by sysid); MAVSDK: a port per vehicle, as PX4 SITL gives them.
+            shared = options.backend == "pymavlink"
+            ports = free_udp_ports(1 if shared else len(mission.uavs))
             urls = [f"udpin:127.0.0.1:{p}" for p in ports]
             fleet = BundledFleet(options.mission_path, ports, options, folder)
         for url in urls:
