@@ -57,6 +57,10 @@ class MissionClock:
         self._m0, self._t0 = self.now(), self._wall()
         self.speedup = float(speedup)
 
+    def arrival_s(self) -> float:
+        """The mission time of what arrives now."""
+        return self.now()
+
     async def sleep(self, mission_s: float) -> None:
         await asyncio.sleep(max(mission_s, 0.0) / self.speedup)
 
@@ -83,6 +87,7 @@ class LockstepClock:
         self._wall = time.monotonic
         self._start = self._wall()
         self._t = 0.0
+        self.granted_s = 0.0
         self._seq = itertools.count()
         self._sleepers: list[tuple[float, int, asyncio.Future[None]]] = []
 
@@ -91,6 +96,12 @@ class LockstepClock:
 
     def wall_elapsed(self) -> float:
         return self._wall() - self._start
+
+    def arrival_s(self) -> float:
+        """The mission time of what arrives now: the granted step's end. The fleet sends a
+        step's output when it reaches the grant, so stamping it with the last mark (``now``)
+        would date it up to a period early."""
+        return max(self.granted_s, self._t)
 
     def advance_to(self, mission_t: float) -> None:
         """The fleet reached ``mission_t``: wake every sleeper due by then."""

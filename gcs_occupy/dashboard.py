@@ -27,7 +27,9 @@ _PHASE_STYLE = {"ATTACK": "bold red", "OCCUPY": "bold yellow", "TRACK": "bold cy
                 "EGRESS": "bold green", "HOLD": "bold magenta", "ABORT": "bold white on red"}
 _EVENT_KINDS = {"planner", "release", "release_judged", "release_failed", "link_lost",
                 "link_regained", "vehicle_discovered", "statustext", "bus", "engage_failed",
-                "operator_command", "takeoff", "vehicles_missing"}
+                "operator_command", "takeoff", "vehicles_missing", "judgement", "speedup_lowered",
+                "guidance_lost", "sysid_conflict", "link_degraded", "link_recovered",
+                "gps_health"}
 
 
 def p_style(p: float, release: float) -> str:
@@ -53,6 +55,8 @@ def _table(title: str, wide: bool) -> Table:
                  collapse_padding=True, pad_edge=False, show_edge=wide, expand=False,
                  title=title, title_justify="left")
 
+
+_LINK_STYLE = {"ok": "green", "degraded": "yellow", "lost": "bold red"}
 
 def render(snapshot: Snapshot, width: int) -> RenderableType:
     """The whole dashboard for one snapshot, laid out for ``width`` columns."""
@@ -88,8 +92,9 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
         cells = {
             "id": str(sysid), "flavour": v.flavour, "mode": v.mode[:9 if wide else 8],
             "arm": "A" if v.armed else "-",
-            "link": Text(f"{v.heartbeat_age_s:.1f}s", style="green" if v.link_ok else "bold red")
-            if math.isfinite(v.heartbeat_age_s) else Text("—", style="red"),
+            # age of the last frame; amber when the link loses frames, red when lost
+            "link": Text(f"{v.link_age_s:.1f}s", style=_LINK_STYLE.get(v.link_quality, "red"))
+            if math.isfinite(v.link_age_s) else Text("—", style="red"),
             "pos km": "—" if p is None else f"{p.x_m / 1000:.1f},{p.y_m / 1000:.1f}",
             "alt": "—" if p is None else f"{p.alt_m:.0f}",
             "v": "—" if p is None else f"{p.v_mps:.0f}",

@@ -19,7 +19,8 @@ from .service import Engagement, RunError, RunOptions, run_mission
 _LOGGED = {"planner", "release", "release_judged", "release_failed", "link_lost",
            "link_regained", "vehicle_discovered", "engage_failed", "takeoff", "bus",
            "operator_command", "vehicles_missing", "unknown_vehicles_ignored", "judgement",
-           "speedup_lowered", "guidance_lost"}
+           "speedup_lowered", "guidance_lost", "sysid_conflict", "link_degraded",
+           "link_recovered", "gps_health"}
 
 
 def surfaces_for(options: RunOptions) -> list[Surface]:

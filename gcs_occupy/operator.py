@@ -63,7 +63,8 @@ def vehicle_payload(snapshot: Snapshot, sysid: int) -> dict[str, Any]:
     p = v.position
     return {
         "t_s": round(snapshot.t_s, 3), "sysid": sysid, "flavour": v.flavour, "mode": v.mode,
-        "armed": v.armed, "link_ok": v.link_ok, "link_age_s": _finite(v.heartbeat_age_s),
+        "armed": v.armed, "link_ok": v.link_ok, "link_age_s": _finite(v.link_age_s),
+        "link_quality": v.link_quality, "loss_pct": _finite(v.loss_pct),
         "lat_deg": None if p is None else p.lat_deg, "lon_deg": None if p is None else p.lon_deg,
         "alt_m": None if p is None else round(p.alt_m, 1),  # above the mission origin
         "alt_amsl_m": None if p is None else round(p.alt_amsl_m, 1),

@@ -233,7 +233,7 @@ class Engagement:
         else:
             self.tracks.refuse(track, Rejection.UNTRUSTED_SOURCE, f"reported by {reporter}")
             return
-        self.tracks.update(track, self.clock.now(), rank=rank)
+        self.tracks.update(track, self.clock.arrival_s(), rank=rank)
 
     def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
         """A track from the bus (``tracks/<id>``): JSON with lat/lon/alt and velocity."""
@@ -682,6 +682,7 @@ class Lockstep:
         cap = self.clock.speedup
         if math.isfinite(cap):
             await asyncio.sleep(max(0.0, until_s / cap - self.clock.wall_elapsed()))
+        self.clock.granted_s = until_s
         self.station.grant(until_s)
         self.clock.advance_to(await self._marked(until_s, LOCKSTEP_STALL_S, regrant=True))
         self.steps += 1

@@ -52,8 +52,9 @@ def make_snapshot(mission: Mission, P: tuple[float, ...] | None = None) -> Snaps
         snaps[u.sysid] = VehicleSnapshot(
             sysid=u.sysid, flavour="ardupilot" if u.sysid == 3 else "px4",
             mode="OFFBOARD" if u.sysid != 3 else "GUIDED", armed=True, link_ok=True,
-            heartbeat_age_s=0.2 * u.sysid, position=pos, gps_ok=True, landed_state=2,
-            guided=True, setpoint_age_s=0.1 * u.sysid)
+            heartbeat_age_s=0.9, position=pos, gps_ok=True, landed_state=2,
+            guided=True, setpoint_age_s=0.1 * u.sysid, link_age_s=0.2 * u.sysid,
+            link_quality="degraded" if u.sysid == 2 else "ok")
     lat, lon, _ = planning_to_geodetic(e.x_m, e.y_m, e.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
     track = Track(e.icao_address, e.x_m, e.y_m, e.alt_m, e.theta_rad, e.speed_mps,
                   float(lat), float(lon), "BANDIT", "mqtt")
@@ -165,6 +166,9 @@ def test_p_colour_coding(mission: Mission) -> None:
         assert f"{ANSI['green']}0.812" in styled
         assert f"{ANSI['yellow']}0.523" in styled
         assert f"{ANSI['red']}0.111" in styled
+    # link ages: green when ok, amber when the link loses frames (UAV 2 here)
+    styled = record(snap, 160).export_text(clear=False, styles=True)
+    assert f"{ANSI['green']}0.2s" in styled and f"{ANSI['yellow']}0.4s" in styled
 
 
 class FakeTime:
