@@ -479,7 +479,11 @@ def _print(result: dict[str, Any]) -> None:
         print(f"run {i} (signing {'on' if r['signing'] else 'off'}): {r['sent']} frames in "
               f"{r['fuzz_wall_s']:.1f} s; exit {r['exit_code']}, {r['outcome']} "
               f"(kill at {r['kill_t_s']} s, {r['cycles']} cycles); worst grant gap while "
-              f"fuzzed {stall} (before {base})")
+              f"fuzzed {stall} (before {base}); datagrams the kernel dropped "
+              f"{r['kernel_drops']}")
+        trust = {k: v for k, v in r["counters"].get("trust", {}).items() if v}
+        if trust:
+            print(f"  refused or dropped by the ground station: {trust}")
     crashed = result["crashed"]
     print("no crash, no hang" if not crashed else f"CRASHED OR HUNG: runs {crashed}")
     print(f"worst loop stall: {result['worst_stall_s']} s "
