@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import NoReturn
 
 from .catalog import mission_lines, resolve_mission
@@ -147,8 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="fly a mission over MAVLink (the bundled SITL fleet by "
                        "default)")
-    p.add_argument("mission", help="mission file (TOML), or a shipped one by name "
-                                   "(occupy missions)")
+    p.add_argument("mission", help="mission file (TOML), a shipped one by name (occupy "
+                                   "missions), or a run folder to fly again as it was flown "
+                                   "(its mission.toml, seed and options; later options win)")
     p.add_argument("--connect", action="append", metavar="URL",
                    help="fly what answers here instead of the bundled fleet (repeatable): "
                         "udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
@@ -217,11 +220,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def rerun_argv(argv: list[str], run_dir: Path) -> list[str]:
+    """``occupy run RUN_DIR [OPTIONS]``: the command that flew ``RUN_DIR`` (from its
+    ``run.json``), on the folder's own ``mission.toml`` and seed, then ``OPTIONS`` (later
+    options win; ``--out`` is never taken from the old command)."""
+    info_path, mission = run_dir / "run.json", run_dir / "mission.toml"
+    try:
+        info = json.loads(info_path.read_text())
+        old = [str(x) for x in info["command"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise MissionError(f"{run_dir}: not a run folder to fly again ({exc})") from None
+    if not mission.is_file():
+        raise MissionError(f"{run_dir}: no mission.toml (a folder from before runs kept it)")
+    old_opts: list[str] = []
+    rest = old[old.index("run") + 1:] if "run" in old else []
+    old_args = build_parser().parse_args(["run", *rest]) if rest else None
+    skip = False
+    for tok in rest:
+        if skip:
+            skip = False
+        elif old_args is not None and tok == old_args.mission:
+            old_args = None  # the positional, once
+        elif tok == "--out":
+            skip = True
+        elif not tok.startswith("--out="):
+            old_opts.append(tok)
+    seed = info.get("seed")
+    i = argv.index("run")
+    new = list(argv)
+    new[new.index(str(run_dir), i)] = str(mission)
+    return [*new[:i + 1], *old_opts, *(["--seed", str(seed)] if isinstance(seed, int) else []),
+            *new[i + 1:]]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    argv_list = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv_list)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        if func is _run and Path(args.mission).is_dir():  # fly a run folder again
+            args = parser.parse_args(rerun_argv(argv_list, Path(args.mission)))
         if getattr(args, "mission", None):  # a shipped mission's name reads as its file
             args.mission = str(resolve_mission(args.mission))
         return func(args)

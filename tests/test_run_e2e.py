@@ -478,8 +478,9 @@ def test_connect_to_a_fleet_started_separately(tmp_path: Path, mission: Mission)
     ("run", str(PAPER_MISSION), "--headless", "--speedup", "-1"),
     ("run", str(PAPER_MISSION), "--headless", "--no-lockstep", "--speedup", "max"),
     ("run", str(PAPER_MISSION), "--headless", "--backend", "mavsdk", "--lockstep"),
+    ("run", str(REPO / "tools"), "--headless"),
 ], ids=["connect-foo-bar", "missing-mission", "negative-speedup", "free-running-max",
-        "mavsdk-lockstep"])
+        "mavsdk-lockstep", "folder-not-a-run"])
 def test_bad_input_exits_2_with_one_line(tmp_path: Path, args: tuple[str, ...]) -> None:
     r = subprocess.run([sys.executable, "-m", "gcs_occupy", *args, "--out",
                         str(tmp_path / "run")], capture_output=True, text=True, timeout=30,
@@ -489,6 +490,21 @@ def test_bad_input_exits_2_with_one_line(tmp_path: Path, args: tuple[str, ...]) 
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, f"expected a one-line message, got:\n{r.stderr}"
     assert lines[0].startswith("occupy"), lines
+
+
+def test_a_run_folder_flies_again_as_it_was_flown(paper_run: Run, tmp_path: Path) -> None:
+    # `occupy run RUN_DIR`: the folder's own mission.toml, seed and options, not missions/
+    kept = json.loads((paper_run.folder / "run.json").read_text())
+    assert kept["seed"] == 1 and kept["speedup"] == "max"
+    again = occupy_run(paper_run.folder, tmp_path / "again", speedup="max",
+                       timeout_s=RUN_TIMEOUT_S)
+    assert again.report is not None and paper_run.report is not None, again.describe()
+    assert again.report["outcome"] == paper_run.report["outcome"] == "target_destroyed"
+    assert again.report["kill_t_s"] == paper_run.report["kill_t_s"]
+    assert [(r["sysid"], r["t_s"]) for r in again.report["releases"]] == [
+        (r["sysid"], r["t_s"]) for r in paper_run.report["releases"]]
+    assert (tmp_path / "again" / "mission.toml").read_bytes() == (
+        paper_run.folder / "mission.toml").read_bytes()
 
 
 @pytest.fixture
