@@ -111,16 +111,16 @@ def test_memory_stops_growing_under_a_flood(mission: Mission, tmp_path: Path) ->
         for k in range(count):
             run.on_track(track(FOREIGN + start + k), 1)
 
-    flood(0, 10_000)  # the table is full from here on
     tracemalloc.start()
     try:
+        flood(0, 2_000)  # the table is full from here on, all it holds traced
         before, _ = tracemalloc.get_traced_memory()
-        flood(10_000, 40_000)
+        flood(2_000, 10_000)
         after, _ = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    # 40,000 more tracks held would be megabytes; a full table replaces what it holds.
-    assert after - before < 256 * 1024, f"grew {after - before} bytes"
+    # 10,000 more tracks held would be megabytes; a full table replaces what it holds.
+    assert after - before < 64 * 1024, f"grew {after - before} bytes"
     assert len(run.tracks) == TRACK_CAP - 1  # the last place is kept for the target
     run.recorder.finish(run.report("timeout"), "")
 
