@@ -16,15 +16,16 @@ import numpy as np
 from ._types import ArrayLike, BoolArray, FloatArray, as_float
 from .capability import cooperative_indices, relative_capability, total_advantage
 from .formation import normalise
+from .frames import wrap_pi
 from .indices import (
+    Situation,
     angle_advantage,
     aspect_angles,
     distance_advantage,
     range_advantage,
-    situation_pair,
-    speed_advantage,
+    situation_from_geometry,
 )
-from .tracking import pseudo_point
+from .tracking import _pseudo_from_los, _sector_side
 
 X, Y, THETA, V, ALT = range(5)
 
@@ -173,6 +174,18 @@ def _distance_term(
     return tsd[inverse.reshape(np.shape(height_m))]
 
 
+@lru_cache(maxsize=16)
+def _pair_constants(params: ScoringParams) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Missile and radar ranges (2, 1, 1) and weights (4, 2, 1, 1) of the two directions
+    (ours over the target, the target's over us), as ``situation_from_geometry`` takes them."""
+    rm = np.array([params.ours_missile_range_m, params.enemy_missile_range_m]).reshape(2, 1, 1)
+    rr = np.array([params.ours_radar_range_m, params.enemy_radar_range_m]).reshape(2, 1, 1)
+    w = np.array([params.situation_weights, params.enemy_situation_weights]).T.reshape(4, 2, 1, 1)
+    for a in (rm, rr, w):
+        a.flags.writeable = False
+    return rm, rr, w
+
+
 @lru_cache(maxsize=64)
 def _relative_T(ours_E: float, n: int, enemy_E: float, k: int, exponent_x: float) -> FloatArray:
     """``T`` of ``n`` UAVs against ``k`` targets: constant for the fleet sizes."""
@@ -311,14 +324,43 @@ def score_fleet(
     ours_w, enemy_w = params.situation_weights, params.enemy_situation_weights
     ours_r = (params.ours_missile_range_m, params.ours_radar_range_m)
     enemy_r = (params.enemy_missile_range_m, params.enemy_radar_range_m)
-    uav_b = uav[None, :, :4]  # (1, n, 4)
-    tgt_b = tgt[:, None, :4]  # (k, 1, 4)
 
-    # Where we are now: indices over the target, and the target's threat to us.
-    now, threat_now = situation_pair(uav_b, tgt_b, ours_r, enemy_r, ours_w, enemy_w,
-                                     uav[None, :, ALT], tgt[:, None, ALT])
-    px, py, m = pseudo_point(
-        uav_b, tgt_b, params.enemy_radar_width_rad, params.sector_margin_beta,
+    # Where we are now, both ways (our indices over the target, its threat to us), and the
+    # pseudo point, from one line of sight per (target, UAV): the same numbers as
+    # situation_index both ways and pseudo_point, at a fraction of the calls.
+    ux, uy, uth, uv = (uav[None, :, col] for col in (X, Y, THETA, V))  # (1, n)
+    tx, ty, tth, tv = (tgt[:, None, col] for col in (X, Y, THETA, V))  # (k, 1)
+    dx, dy = tx - ux, ty - uy
+    distance_now = np.hypot(dx, dy)  # (k, n)
+    shape_kn = distance_now.shape
+    rise, run = np.empty((2, *shape_kn)), np.empty((2, *shape_kn))
+    rise[0], run[0] = dy, dx
+    np.negative(dy, out=rise[1])
+    np.negative(dx, out=run[1])
+    los = np.arctan2(rise, run)  # UAV -> target, and the UAV's bearing from the target
+    ang = np.empty((6, *shape_kn))
+    np.subtract(uth, los[0], out=ang[0])  # q, ours
+    np.subtract(tth, los[1], out=ang[1])  # q, the target's
+    np.subtract(tth, los[0], out=ang[2])  # phi, ours
+    np.subtract(uth, los[1], out=ang[3])  # phi, the target's
+    np.subtract(los[1], tth, out=ang[4])  # the UAV off the target's radar axis
+    np.subtract(uth, tth, out=ang[5])  # our heading off the target's
+    ang = wrap_pi(ang)
+    aspect = np.abs(ang[:4])
+    ratio, height = np.empty((2, *shape_kn)), np.empty((2, *shape_kn))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a UAV or target at 0 m/s
+        np.divide(tv, uv, out=ratio[0])
+        np.divide(uv, tv, out=ratio[1])
+    height[0], height[1] = uav[None, :, ALT], tgt[:, None, ALT]
+    pair_rm, pair_rr, pair_w = _pair_constants(params)
+    both = situation_from_geometry(distance_now, aspect[:2], aspect[2:], ratio, pair_rm,
+                                   pair_rr, pair_w, height)
+    now, threat_now = (Situation(both.Ta[j], both.Tr[j], both.Tv[j], both.Tsd[j], both.S[j])
+                       for j in (0, 1))
+    m = _sector_side(ang[4], params.enemy_radar_width_rad)
+    px, py = _pseudo_from_los(
+        ux, uy, tx, ty, tth, m, distance_now, los[0], np.abs(ang[5]),
+        params.enemy_radar_width_rad, params.sector_margin_beta,
         params.pseudo_range_factor_K, params.enemy_radar_range_m, params.ours_missile_range_m,
     )
     relative_T = _relative_T(params.ours_capability_E, n, params.enemy_capability_E, k,
@@ -328,12 +370,9 @@ def score_fleet(
     # plus the speed index (k, n, 1) and the distance index per altitude.
     grid = _grid(params)
     cand = candidate_points(tgt, params)
-    with np.errstate(divide="ignore", invalid="ignore"):  # a UAV or target at 0 m/s
-        speed_ratio = tgt[:, None, None, V] / uav[None, :, None, V]  # V_T / V_i, (k, n, 1)
-        inverse_ratio = uav[None, :, None, V] / tgt[:, None, None, V]
     # Full-size (k, n, c) arrays are built in place: each new one is a fresh mapping of
     # memory (page faults) at 50 UAVs x 1536 candidates.
-    s_c = np.add(grid.ours_geometric, ours_w[2] * speed_advantage(speed_ratio))
+    s_c = np.add(grid.ours_geometric, ours_w[2] * now.Tv[..., None])  # Tv of V_T / V_i
     s_c += _distance_term(grid, *ours_r, uav[:, ALT], ours_w[3])
 
     uav_xy = uav[:, :2]
@@ -363,7 +402,7 @@ def score_fleet(
     defense_c *= params.eta2
     f_c += defense_c
     del defense_c
-    x_c = np.add(grid.enemy_geometric, enemy_w[2] * speed_advantage(inverse_ratio))
+    x_c = np.add(grid.enemy_geometric, enemy_w[2] * threat_now.Tv[..., None])
     x_c += enemy_w[3] * _distance_term(grid, *enemy_r, tgt[:, ALT])[:, None, :]
     x_c *= params.eta3
     f_c -= x_c
@@ -387,8 +426,6 @@ def score_fleet(
     def out(a: Any) -> Any:
         return a[0] if single else a
 
-    shape_kn = (k, n)
-    distance_now = np.hypot(tgt_b[..., 0] - uav_b[..., 0], tgt_b[..., 1] - uav_b[..., 1])
     return FleetScores(
         m=out(np.broadcast_to(m, shape_kn)),
         distance_m=out(np.broadcast_to(distance_now, shape_kn)),

@@ -32,9 +32,13 @@ def radar_sector(
     u = as_float(uav_xy)
     t = as_float(target_xy)
     bearing_target_to_uav = np.arctan2(u[..., 1] - t[..., 1], u[..., 0] - t[..., 0])
-    off = wrap_pi(bearing_target_to_uav - as_float(target_theta_rad))
-    inside = np.abs(off) < as_float(alpha_rad) / 2.0
-    return np.where(inside, np.where(off > 0.0, 1.0, -1.0), 0.0)
+    return _sector_side(wrap_pi(bearing_target_to_uav - as_float(target_theta_rad)), alpha_rad)
+
+
+def _sector_side(off_rad: FloatArray, alpha_rad: ArrayLike) -> FloatArray:
+    """``m`` of a UAV whose bearing from the target is ``off_rad`` (wrapped) off its axis."""
+    inside = np.abs(off_rad) < as_float(alpha_rad) / 2.0
+    return np.where(inside, np.where(off_rad > 0.0, 1.0, -1.0), 0.0)
 
 
 def relative_motion(
@@ -73,22 +77,37 @@ def pseudo_point(
     """
     x, y, theta, _ = _columns(uav)
     xt, yt, theta_t, _ = _columns(target)
-    m = radar_sector(np.stack([x, y], -1), np.stack([xt, yt], -1), theta_t, alpha_rad)
-    distance, xi, _, _ = relative_motion(uav, target)
+    # What relative_motion gives as range and line of sight, and radar_sector as m.
+    distance = np.hypot(xt - x, yt - y)
+    xi = np.arctan2(yt - y, xt - x)
+    m = _sector_side(wrap_pi(np.arctan2(y - yt, x - xt) - theta_t), alpha_rad)
+    return (*_pseudo_from_los(x, y, xt, yt, theta_t, m, distance, xi,
+                              np.abs(wrap_pi(theta - theta_t)), alpha_rad, beta, range_factor,
+                              enemy_radar_range_m, missile_range_m), m)
 
+
+def _pseudo_from_los(
+    x: FloatArray, y: FloatArray, xt: FloatArray, yt: FloatArray, theta_t: FloatArray,
+    m: FloatArray, distance: FloatArray, xi: FloatArray, heading_off_rad: FloatArray,
+    alpha_rad: ArrayLike, beta: ArrayLike, range_factor: ArrayLike,
+    enemy_radar_range_m: ArrayLike, missile_range_m: ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`pseudo_point`'s ``(x_m, y_m)`` from the geometry it is built on: the sector
+    side ``m``, range and line of sight UAV -> target, and ``|wrap_pi(theta - theta_t)|``
+    (score_fleet has them already)."""
     bearing = wrap_2pi(theta_t + m * as_float(beta) * as_float(alpha_rad) / 2.0)
     radar_range = as_float(enemy_radar_range_m)
     radius = np.where(distance > radar_range, radar_range, as_float(range_factor) * distance)
     in_x = xt + radius * np.cos(bearing)
     in_y = yt + radius * np.sin(bearing)
 
-    opposed = np.abs(wrap_pi(theta - theta_t)) >= np.pi / 2.0
+    opposed = heading_off_rad >= np.pi / 2.0
     standoff = distance - as_float(missile_range_m)
     out_x = np.where(opposed, xt, x + standoff * np.cos(xi))
     out_y = np.where(opposed, yt, y + standoff * np.sin(xi))
 
     in_sector = m != 0.0
-    return np.where(in_sector, in_x, out_x), np.where(in_sector, in_y, out_y), m
+    return np.where(in_sector, in_x, out_x), np.where(in_sector, in_y, out_y)
 
 
 def max_turn_rate(v_mps: ArrayLike, bank_max_rad: ArrayLike) -> FloatArray:
