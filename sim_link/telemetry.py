@@ -30,8 +30,8 @@ import numpy as np
 
 from gcs_occupy.mission import DEFAULT_TARGET_RATE_HZ, Mission
 from gcs_occupy.model import theta_to_yaw
+from gcs_occupy.model.frames import PlanningFrame
 
-from .geodesy import PlanningGeodetic
 from .physics import FleetState
 from .scene import Scene
 from .target import Target
@@ -163,7 +163,7 @@ class TelemetrySource(Protocol):
     mission: Mission
     wall_epoch_s: float
     home_alt_m: np.ndarray
-    geodetic: PlanningGeodetic
+    geodetic: PlanningFrame
 
     @property
     def scene(self) -> Scene: ...

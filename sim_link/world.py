@@ -27,10 +27,10 @@ import numpy as np
 
 from gcs_occupy.mission import Fault, Mission
 from gcs_occupy.model import planning_to_geodetic, theta_to_yaw
+from gcs_occupy.model.frames import planning_frame
 
 from .autopilot import Autopilot, make_autopilot
 from .faults import FaultPlan
-from .geodesy import PlanningGeodetic
 from .physics import FleetState
 from .referee import Judgement, Referee
 from .scene import FaultNotice, Notice, Scene
@@ -61,7 +61,7 @@ class World:
         self.wall_epoch_s = time.time() if wall_epoch_s is None else wall_epoch_s
         self.dt_s = self.scene.dt_s
         o = mission.origin
-        self.geodetic = PlanningGeodetic(o.lat_deg, o.lon_deg, o.alt_m)
+        self.geodetic = planning_frame(o.lat_deg, o.lon_deg, o.alt_m)
         n = self.scene.n
         self.n = n
         self.sysids = self.scene.sysids

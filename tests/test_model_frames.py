@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pymap3d
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -14,7 +15,9 @@ from gcs_occupy.model import (
     enu_to_geodetic,
     enu_to_ned,
     geodetic_to_enu,
+    geodetic_to_planning,
     ned_to_enu,
+    planning_to_geodetic,
     theta_to_yaw,
     wrap_2pi,
     wrap_pi,
@@ -161,3 +164,23 @@ def test_geodetic_vectorised_matches_scalar() -> None:
     for i in range(3):
         one = enu_to_geodetic(east[i], north[i], up[i], *ORIGIN)
         assert (lat[i], lon[i], alt[i]) == pytest.approx(tuple(float(v) for v in one), abs=1e-9)
+
+
+@pytest.mark.parametrize("origin", [(47.397742, 8.545594, 488.0), (-33.9, 151.2, 10.0),
+                                    (0.0, 0.0, 0.0), (89.9, -170.0, 3000.0)])
+def test_the_cached_planning_frame_is_pymap3d_bit_for_bit(
+        origin: tuple[float, float, float]) -> None:
+    # planning_to_geodetic / geodetic_to_planning compute pymap3d's own operations with the
+    # origin's constants computed once: the results must not differ in a single bit.
+    rng = np.random.default_rng(0)
+    for n in (1, 3, 17, 254):
+        for scale in (1.0, 1e3, 1e5, 1e6):
+            x, y, alt = rng.normal(0.0, scale, (3, n))
+            lat, lon, _ = pymap3d.enu2geodetic(x, y, np.zeros_like(x), *origin)
+            got = planning_to_geodetic(x, y, alt, *origin)
+            assert np.array_equal(lat, got[0]) and np.array_equal(lon, got[1])
+            assert np.array_equal(got[2], origin[2] + alt)
+            _, _, up = pymap3d.geodetic2enu(lat, lon, np.full_like(lat, origin[2]), *origin)
+            ex, ey, _ = pymap3d.geodetic2enu(lat, lon, origin[2] - up, *origin)
+            back = geodetic_to_planning(lat, lon, got[2], *origin)
+            assert np.array_equal(ex, back[0]) and np.array_equal(ey, back[1])

@@ -27,9 +27,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gcs_occupy.model import planning_to_geodetic
 from sim_link import autopilot as ap
-from sim_link.geodesy import PlanningGeodetic
 from sim_link.telemetry import STREAMS
 from sim_link.testing import command_long, gcs_message, mission_variant
 from sim_link.transport import _REQUIRED as _REQ
@@ -193,21 +191,6 @@ def test_behaviour_is_unchanged(name: str) -> None:
         assert len(got["state"][field]) == len(values)
         for a, b in zip(got["state"][field], values, strict=True):
             assert _close(a, b), (field, a, b)
-
-
-@pytest.mark.parametrize("origin", [(47.397742, 8.545594, 488.0), (-33.9, 151.2, 10.0),
-                                    (0.0, 0.0, 0.0), (89.9, -170.0, 3000.0)])
-def test_fast_geodetic_is_planning_to_geodetic_bit_for_bit(
-        origin: tuple[float, float, float]) -> None:
-    rng = np.random.default_rng(0)
-    fast = PlanningGeodetic(*origin)
-    for n in (1, 3, 17, 254):
-        for scale in (1.0, 1e3, 1e5, 1e6):
-            x, y, alt = rng.normal(0.0, scale, (3, n))
-            want = planning_to_geodetic(x, y, alt, *origin)
-            got = fast(x, y, alt)
-            for a, b in zip(want, got, strict=True):
-                assert np.array_equal(np.asarray(a), b)
 
 
 def _random_fields(cls: Any, rng: np.random.Generator) -> dict[str, Any]:

@@ -7,8 +7,12 @@ compass headings ``psi`` are clockwise from north.
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 import pymap3d
+from pymap3d.ellipsoid import Ellipsoid
 
 from ._types import ArrayLike, FloatArray, as_float
 
@@ -87,12 +91,12 @@ def planning_to_geodetic(
 
     ``x_m, y_m`` are east/north on the origin's tangent plane; ``alt_m`` is height above the
     origin's altitude, as autopilots report it (AMSL minus the origin's AMSL), not the ENU
-    "up", which drops away with the Earth's curvature (about 500 m at 80 km).
+    "up", which drops away with the Earth's curvature (about 500 m at 80 km). What
+    ``pymap3d.enu2geodetic`` with zero "up" returns, bit for bit (:class:`PlanningFrame`).
     """
-    lat, lon, _ = pymap3d.enu2geodetic(
-        as_float(x_m), as_float(y_m), np.zeros_like(as_float(x_m)),
-        origin_lat_deg, origin_lon_deg, origin_alt_m,
-    )
+    x = as_float(x_m)
+    lat, lon = planning_frame(origin_lat_deg, origin_lon_deg, origin_alt_m).latlon(
+        x, as_float(y_m))
     return as_float(lat), as_float(lon), origin_alt_m + as_float(alt_m)
 
 
@@ -105,10 +109,101 @@ def geodetic_to_planning(
 
     The horizontal position is that of the tangent-plane point above (lat, lon): one
     re-projection from its height makes the round trip good to a few millimetres over 100 km.
+    What two ``pymap3d.geodetic2enu`` calls return, bit for bit (:class:`PlanningFrame`).
     """
-    lat, lon = as_float(lat_deg), as_float(lon_deg)
-    _, _, up = pymap3d.geodetic2enu(lat, lon, np.full_like(lat, origin_alt_m),
-                                    origin_lat_deg, origin_lon_deg, origin_alt_m)
-    x, y, _ = pymap3d.geodetic2enu(lat, lon, origin_alt_m - as_float(up),
-                                   origin_lat_deg, origin_lon_deg, origin_alt_m)
+    x, y = planning_frame(origin_lat_deg, origin_lon_deg, origin_alt_m).xy(
+        as_float(lat_deg), as_float(lon_deg))
     return as_float(x), as_float(y), as_float(alt_amsl_m) - origin_alt_m
+
+
+class PlanningFrame:
+    """The planning frame about one origin, its constants computed once.
+
+    pymap3d recomputes the origin's ECEF position and trigonometry on every call, which
+    dominates a per-message conversion; these are the same numpy operations in the same
+    order (WGS-84), so the results are pymap3d's bit for bit (tests/test_model_frames.py and
+    the simulator's regression test check it). Degenerate points (on the polar axis, at the
+    Earth's centre) are left to pymap3d.
+    """
+
+    def __init__(self, lat0_deg: float, lon0_deg: float, alt0_m: float) -> None:
+        self.origin = (lat0_deg, lon0_deg, alt0_m)
+        ell = Ellipsoid.from_name("wgs84")
+        self.ell = ell
+        self.a = ell.semimajor_axis
+        self.b = ell.semiminor_axis
+        self.x0, self.y0, self.z0 = pymap3d.geodetic2ecef(lat0_deg, lon0_deg, alt0_m, ell)
+        lat0, lon0 = np.radians(lat0_deg), np.radians(lon0_deg)
+        self.cos_lat0, self.sin_lat0 = np.cos(lat0), np.sin(lat0)
+        self.cos_lon0, self.sin_lon0 = np.cos(lon0), np.sin(lon0)
+        self.E = np.sqrt(self.a**2 - self.b**2)
+        self.E_sq = self.E**2
+        self.two_E = 2 * self.E
+        self.a_over_b = self.a / self.b
+        self.b_over_a_sq = (self.b / self.a) ** 2
+        self.lim_pi2 = math.pi / 2 - np.finfo(np.float64).eps
+
+    def __call__(self, x_m: FloatArray, y_m: FloatArray, alt_m: FloatArray
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(lat_deg, lon_deg, alt_amsl_m) of 1-d float arrays ``x_m, y_m, alt_m``."""
+        lat, lon = self.latlon(x_m, y_m)
+        return lat, lon, self.origin[2] + alt_m
+
+    def latlon(self, east: FloatArray, north: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(lat_deg, lon_deg) of tangent-plane points: ``pymap3d.enu2geodetic``, up = 0."""
+        # enu2uvw with up = 0 (cos(lat0) * 0 is +0.0: t = 0 - sin(lat0) north).
+        t = 0.0 - self.sin_lat0 * north
+        w = 0.0 + self.cos_lat0 * north
+        u = self.cos_lon0 * t - self.sin_lon0 * east
+        v = self.sin_lon0 * t + self.cos_lon0 * east
+        x, y, z = self.x0 + u, self.y0 + v, self.z0 + w
+        # ecef2geodetic (You 2000), latitude and longitude only.
+        a, b, E, E_sq = self.a, self.b, self.E, self.E_sq
+        r = np.sqrt(x**2 + y**2 + z**2)
+        uu = np.sqrt(0.5 * (r**2 - E_sq) + 0.5 * np.hypot(r**2 - E_sq, self.two_E * z))
+        hxy = np.hypot(x, y)
+        if bool((np.abs(uu) <= 1e-8).any() or (np.abs(hxy) <= 1e-8).any()):
+            lat_s, lon_s, _ = pymap3d.enu2geodetic(east, north, np.zeros_like(east),
+                                                   *self.origin)
+            return as_float(lat_s), as_float(lon_s)
+        huE = np.hypot(uu, E)
+        beta = np.arctan(huE / uu * z / hxy)
+        cos_beta = np.cos(beta)
+        beta = beta + ((b * uu - a * huE + E_sq) * np.sin(beta)) / (
+            a * huE * 1 / cos_beta - E_sq * cos_beta)
+        lat = np.arctan(self.a_over_b * np.tan(beta))
+        lim = self.lim_pi2
+        lat = np.where(beta >= lim, math.pi / 2, lat)
+        lat = np.where(beta <= -lim, -math.pi / 2, lat)
+        lon = np.arctan2(y, x)
+        return np.degrees(lat), np.degrees(lon)
+
+    def _enu(self, cos_lat: FloatArray, sin_lat: FloatArray, cos_lon: FloatArray,
+             sin_lon: FloatArray, n: FloatArray, alt: FloatArray
+             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        # geodetic2ecef, then uvw2enu of the difference to the origin (pymap3d's order)
+        x1 = (n + alt) * cos_lat * cos_lon
+        y1 = (n + alt) * cos_lat * sin_lon
+        z1 = (n * self.b_over_a_sq + alt) * sin_lat
+        u, v, w = x1 - self.x0, y1 - self.y0, z1 - self.z0
+        t = self.cos_lon0 * u + self.sin_lon0 * v
+        east = -self.sin_lon0 * u + self.cos_lon0 * v
+        up = self.cos_lat0 * t + self.sin_lat0 * w
+        north = -self.sin_lat0 * t + self.cos_lat0 * w
+        return east, north, up
+
+    def xy(self, lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Tangent-plane (x, y) above (lat, lon): :func:`geodetic_to_planning`'s two steps."""
+        lat, lon = np.radians(lat_deg), np.radians(lon_deg)
+        cos_lat, sin_lat, cos_lon, sin_lon = np.cos(lat), np.sin(lat), np.cos(lon), np.sin(lon)
+        n = self.a**2 / np.hypot(self.a * cos_lat, self.b * sin_lat)
+        alt0 = np.full_like(lat, self.origin[2])
+        _, _, up = self._enu(cos_lat, sin_lat, cos_lon, sin_lon, n, alt0)
+        x, y, _ = self._enu(cos_lat, sin_lat, cos_lon, sin_lon, n, self.origin[2] - up)
+        return x, y
+
+
+@functools.lru_cache(maxsize=16)
+def planning_frame(lat0_deg: float, lon0_deg: float, alt0_m: float) -> PlanningFrame:
+    """The :class:`PlanningFrame` of an origin (kept: a run has one origin)."""
+    return PlanningFrame(float(lat0_deg), float(lon0_deg), float(alt0_m))
