@@ -70,6 +70,8 @@ import contextlib
 import copy
 import csv
 import dataclasses
+import functools
+import hashlib
 import importlib
 import json
 import math
@@ -400,13 +402,29 @@ def fly(spec: BatchSpec, s: Scenario, method: str, mission: Mission | None = Non
 @dataclass
 class ChunkResult:
     rows: list[Row]
-    compute_s: float
+    compute_s: float  # wall time of the chunk on its worker
+    cpu_s: float  # CPU time of the thread that flew it (below compute_s: a busy machine)
+    code: str  # the worker's code_fingerprint()
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """A digest of this process's gcs_occupy and sim_link sources: the same results need the
+    same code on every worker (a cluster running another version would fly other numbers)."""
+    h = hashlib.sha256()
+    for package in ("gcs_occupy", "sim_link"):
+        root = Path(importlib.import_module(package).__file__ or ".").parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def run_chunk(spec: BatchSpec, items: Sequence[tuple[int, str]]) -> ChunkResult:
     """Fly ``(scenario, method)`` pairs (a worker's unit of work); each scenario's mission
     is built once for its methods."""
-    t0 = time.perf_counter()
+    code = code_fingerprint()
+    t0, c0 = time.perf_counter(), time.thread_time()
     rows = []
     cache: dict[int, tuple[Scenario, Mission]] = {}
     for k, method in items:
@@ -415,7 +433,7 @@ def run_chunk(spec: BatchSpec, items: Sequence[tuple[int, str]]) -> ChunkResult:
             cache = {k: (s, scenario_mission(spec, s))}
         s, mission = cache[k]
         rows.append(fly(spec, s, method, mission))
-    return ChunkResult(rows, time.perf_counter() - t0)
+    return ChunkResult(rows, time.perf_counter() - t0, time.thread_time() - c0, code)
 
 
 def chunk_size(engagements: int, workers: int) -> int:
@@ -950,16 +968,20 @@ def run_batch(spec: BatchSpec, runs: int, out: Path | None = None, *, workers: i
     size = chunk_size(len(items), runner.workers)
     chunks = [items[i:i + size] for i in range(0, len(items), size)]
     rows: list[Row] = []
-    compute_s = 0.0
+    compute_s = cpu_s = 0.0
+    foreign = 0  # chunks flown by other code than ours
+    code = code_fingerprint()
     complete = False
     t0 = time.perf_counter()
     bar = _progress(progress)
     task = bar.add_task("engagements", total=len(items)) if bar else None
 
     def take(chunk: ChunkResult) -> None:
-        nonlocal compute_s
+        nonlocal compute_s, cpu_s, foreign
         rows.extend(chunk.rows)
         compute_s += chunk.compute_s
+        cpu_s += chunk.cpu_s
+        foreign += chunk.code != code
         if bar is not None and task is not None:
             bar.update(task, completed=len(rows))
 
@@ -986,11 +1008,17 @@ def run_batch(spec: BatchSpec, runs: int, out: Path | None = None, *, workers: i
         "chunk_engagements": size, "chunks": len(chunks),
         "engagement_s_total": round(compute_s, 3),
         "engagement_s_mean": round(compute_s / len(rows), 4) if rows else None,
+        "engagement_cpu_s_total": round(cpu_s, 3),
         # 1 - busy / available: scheduling, start-up, pickling and the tail's idle workers.
         "overhead_share": round(max(0.0, 1.0 - compute_s / (runner.workers * wall)), 4)
         if wall > 0 else None,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "code": code,
+        "chunks_flown_by_other_code": foreign,
     }
+    if foreign:
+        _say(f"warning: {foreign} chunks were flown by workers running other code than this "
+             f"process ({code}): the results are not comparable")
     result = BatchResult(spec, runs, rows,
                          summarise(rows, spec.methods, mission.planner.safe_distance_m),
                          complete, timing)

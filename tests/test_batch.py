@@ -170,6 +170,8 @@ def test_results_are_identical_with_two_workers_and_on_dask(flown: Flown) -> Non
 
     def same(result: batch.BatchResult) -> None:
         assert result.complete
+        assert result.timing["code"] == batch.code_fingerprint()
+        assert result.timing["chunks_flown_by_other_code"] == 0, "the tree changed meanwhile"
         assert batch.rows_equal(result.rows, flown.rows)
         got = {k: v for k, v in result.document().items() if k != "timing"}
         got["mission"] = expected["mission"]

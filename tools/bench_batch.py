@@ -30,6 +30,20 @@ from gcs_occupy import batch
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper_6_3.toml"
 
 
+def cpu_share(result: batch.BatchResult) -> str:
+    """CPU time over wall time of the engagements on their workers: 1 when the cores were
+    ours, lower when other processes shared them (then the efficiency says little)."""
+    t = result.timing
+    return f"CPU share {t['engagement_cpu_s_total'] / t['engagement_s_total']:.2f}"
+
+
+def same(result: batch.BatchResult, reference: batch.BatchResult, where: str) -> None:
+    if result.timing["chunks_flown_by_other_code"]:
+        raise SystemExit(f"{where}: workers ran other code (the tree changed during the run)")
+    if not batch.rows_equal(result.rows, reference.rows):
+        raise SystemExit(f"{where}: the results differ from the in-process ones")
+
+
 def round_trip_s(submit: Any, n: int = 40) -> float:
     """Mean wall time of ``n`` empty chunks submitted and collected one at a time."""
     t0 = time.perf_counter()
@@ -54,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     one = batch.run_batch(spec, args.runs)
     w1 = one.timing["wall_s"]
     print(f"\nin-process: {w1:.1f} s wall, {one.timing['engagement_s_mean']:.3f} s per "
-          f"engagement (overhead {one.timing['overhead_share']:.2%})")
+          f"engagement (overhead {one.timing['overhead_share']:.2%}, {cpu_share(one)})")
     per: dict[str, list[float]] = {}
     for r in one.rows:
         per.setdefault(r["method"], []).append(float(r["end_s"]))
@@ -64,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         args.runs * len(spec.methods), 2)
 
     pool = batch.run_batch(spec, args.runs, workers=2)
-    assert batch.rows_equal(pool.rows, one.rows), "the pool's results differ"
+    same(pool, one, "process pool")
     w2 = pool.timing["wall_s"]
     with ProcessPoolExecutor(2) as ex:
         ex.submit(batch.run_chunk, spec, []).result()  # started
@@ -72,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nprocess pool, 2 workers: {w2:.1f} s wall; parallel efficiency "
           f"{w1 / (2 * w2):.2f}; overhead {pool.timing['overhead_share']:.2%} "
           f"(chunks of {pool.timing['chunk_engagements']}); scheduler round trip "
-          f"{rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} of a chunk's work")
+          f"{rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} of a chunk's work; "
+          f"{cpu_share(pool)}")
 
     if not args.no_dask:
         from distributed import Client, LocalCluster
@@ -84,12 +99,12 @@ def main(argv: list[str] | None = None) -> int:
                 client.submit(batch.run_chunk, spec, [], pure=False).result()
                 rt = round_trip_s(lambda: client.submit(batch.run_chunk, spec, [],
                                                         pure=False).result())
-        assert batch.rows_equal(on_dask.rows, one.rows), "Dask's results differ"
+        same(on_dask, one, "dask")
         wd = on_dask.timing["wall_s"]
         print(f"\ndask LocalCluster, 2 worker processes: {wd:.1f} s wall; parallel efficiency "
               f"{w1 / (2 * wd):.2f}; overhead {on_dask.timing['overhead_share']:.2%}; "
               f"scheduler round trip {rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} "
-              f"of a chunk's work")
+              f"of a chunk's work; {cpu_share(on_dask)}")
     print(f"\nresults identical in-process, on the pool{'' if args.no_dask else ' and on Dask'}"
           f"; load average now {os.getloadavg()[0]:.2f}")
     return 0
