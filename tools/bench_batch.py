@@ -10,8 +10,11 @@ Prints, for the same scenarios (the results must be identical, and are checked):
   pickling, start-up and the idle tail), and the scheduler's own cost per chunk (a round trip
   of an empty chunk) as a share of a chunk's work.
 
-On a shared machine the efficiency is only as good as the cores are free: the load average
-is printed beside it.
+On a shared machine the wall-time efficiency is only as good as the cores are free: the
+load average and each run's CPU share (CPU time over wall time of its engagements) are
+printed beside it, and an estimate of the efficiency on free cores (the CPU the engagements
+cost in-process over their CPU on the workers, times the workers' busy share). Run it on a
+tree nobody edits: workers started later (Dask's) import the files as they are then.
 
     .venv/bin/python tools/bench_batch.py [MISSION] [--runs 8] [--methods occupy,pursuit,pn,naive]
 """
@@ -35,6 +38,15 @@ def cpu_share(result: batch.BatchResult) -> str:
     ours, lower when other processes shared them (then the efficiency says little)."""
     t = result.timing
     return f"CPU share {t['engagement_cpu_s_total'] / t['engagement_s_total']:.2f}"
+
+
+def free_estimate(result: batch.BatchResult, reference: batch.BatchResult) -> str:
+    """The efficiency the cores would have given had they been ours alone: the CPU the
+    engagements cost in-process over what they cost on the workers, times the workers' busy
+    share (on a loaded machine the wall-time ratio only says how loaded it was)."""
+    t, r = result.timing, reference.timing
+    cpu_ratio = r["engagement_cpu_s_total"] / t["engagement_cpu_s_total"]
+    return f"if the cores were free about {cpu_ratio * (1.0 - t['overhead_share']):.2f}"
 
 
 def same(result: batch.BatchResult, reference: batch.BatchResult, where: str) -> None:
@@ -87,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{w1 / (2 * w2):.2f}; overhead {pool.timing['overhead_share']:.2%} "
           f"(chunks of {pool.timing['chunk_engagements']}); scheduler round trip "
           f"{rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} of a chunk's work; "
-          f"{cpu_share(pool)}")
+          f"{cpu_share(pool)}, {free_estimate(pool, one)}")
 
     if not args.no_dask:
         from distributed import Client, LocalCluster
@@ -104,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\ndask LocalCluster, 2 worker processes: {wd:.1f} s wall; parallel efficiency "
               f"{w1 / (2 * wd):.2f}; overhead {on_dask.timing['overhead_share']:.2%}; "
               f"scheduler round trip {rt * 1e3:.1f} ms per chunk = {rt / chunk_work_s:.3%} "
-              f"of a chunk's work; {cpu_share(on_dask)}")
+              f"of a chunk's work; {cpu_share(on_dask)}, {free_estimate(on_dask, one)}")
     print(f"\nresults identical in-process, on the pool{'' if args.no_dask else ' and on Dask'}"
           f"; load average now {os.getloadavg()[0]:.2f}")
     return 0
