@@ -864,23 +864,34 @@ class Planner:
         end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
         end[:, :, 3, 0] = sin_h
         rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
-        paths = table[np.arange(s)[:, None], rate_row]  # (s, J, 4, K)
-        np.copyto(paths, end, where=(t >= tau[..., None])[:, :, None, :])
-        arc_x, arc_y, cos_p, sin_p = (paths[:, :, q] for q in range(4))
+        after = t >= tau[..., None]  # (s, J, K): past the turn
+        paths = table[np.arange(s)[:, None], rate_row, :2]  # the arc's x and y, (s, J, 2, K)
+        np.copyto(paths, end[:, :, :2], where=after[:, :, None, :])
+
+        def direction(q: tuple[IntArray, ...]) -> tuple[FloatArray, FloatArray]:
+            """cos and sin of the heading at samples ``q`` = (UAV, option, sample) indices:
+            on the arc while turning, the option's heading after."""
+            row, past = rate_row[q[0], q[1]], after[q]
+            return (np.where(past, cos_h[q[1]], table[q[0], row, 2, q[2]]),
+                    np.where(past, sin_h[q[1]], table[q[0], row, 3, q[2]]))
+
         straight = af.v_max_mps * np.maximum(t - tau[..., None], 0.0)
-        x = (arc_x + straight * cos_h[None, :, None]
+        x = (paths[:, :, 0] + straight * cos_h[None, :, None]
              + (rel_xy[:, 0, None, None] - target_v_mps * t))
-        y = arc_y + straight * sin_h[None, :, None] + rel_xy[:, 1, None, None]
+        y = paths[:, :, 1] + straight * sin_h[None, :, None] + rel_xy[:, 1, None, None]
 
         # Sector tests without arctan2: off-nose < half  <=>  x > D cos(half).
         dist = np.hypot(x, y)
         half = min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi)
-        edge = dist * math.cos(half)
-        in_zone = (dist < e.side.radar_range_m * _RANGE_MARGIN) & (x > edge)
-        # Off-boresight <= limit  <=>  LOS . heading >= D cos(limit), LOS = -(x, y).
-        bore = -(x * cos_p + y * sin_p) >= dist * math.cos(
+        outside = x <= dist * math.cos(half)
+        in_zone = (dist < e.side.radar_range_m * _RANGE_MARGIN) & ~outside
+        hit = (dist <= _HIT_RANGE_FRACTION * mission.ours.missile_range_m) & outside
+        # Off-boresight <= limit  <=>  LOS . heading >= D cos(limit), LOS = -(x, y); only
+        # where the rest of a hit holds (a few samples).
+        near = np.nonzero(hit)
+        cos_p, sin_p = direction(near)
+        hit[near] = -(x[near] * cos_p + y[near] * sin_p) >= dist[near] * math.cos(
             _BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad)
-        hit = (dist <= _HIT_RANGE_FRACTION * mission.ours.missile_range_m) & (x <= edge) & bore
         has_hit = hit.any(-1)
         first = np.where(has_hit, hit.argmax(-1), hit.shape[-1] - 1)  # (s, J)
         # Exposure before the first hit: the first in-zone sample must come later (or never).
@@ -894,7 +905,8 @@ class Planner:
             return out
         kk = first[rr, jj]
         hx, hy = x[rr, jj, kk], y[rr, jj, kk]
-        hpsi = np.arctan2(sin_p[rr, jj, kk], cos_p[rr, jj, kk])
+        hcos, hsin = direction((rr, jj, kk))
+        hpsi = np.arctan2(hsin, hcos)
 
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
@@ -906,8 +918,7 @@ class Planner:
             pr.enemy_situation_weights)
         w_hit = total_advantage(self._relative_T(n), ours.S, pr.b1, pr.b2)
         # P of the hit point against this cycle's candidates (the same span as sc.P).
-        lo = np.minimum(np.nanmin(sc.candidate_W, axis=-1), sc.W)[sel]
-        hi = np.maximum(np.nanmax(sc.candidate_W, axis=-1), sc.W)[sel]
+        lo, hi = sc.W_lo[sel], sc.W_hi[sel]
         span = np.where(hi > lo, hi - lo, 1.0)
         p_hit = np.clip((w_hit - lo[rr]) / span[rr], 0.0, 1.0)
         f_hit = pr.eta1 * w_hit - pr.eta3 * theirs.S

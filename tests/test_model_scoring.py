@@ -233,6 +233,29 @@ def test_zero_speeds_keep_every_promise() -> None:
     assert np.all(np.isfinite(r.candidate_F))
 
 
+@pytest.mark.parametrize("fleet, target", [(CLOSE_FLEET, CLOSE_TARGET),
+                                           (CLOSE_FLEET, CROSSING_TARGET)])
+def test_w_span_is_the_normalisation_of_p(fleet: np.ndarray, target: np.ndarray) -> None:
+    # W_lo, W_hi: the min and max of W over the candidates and where each UAV is now, the
+    # span P is normalised by (the planner scores its run-in hit points against it).
+    r = score_fleet(fleet, target, SMALL)
+    all_w = np.concatenate([r.candidate_W, r.W[:, None]], axis=-1)
+    assert np.array_equal(r.W_lo, all_w.min(axis=-1))
+    assert np.array_equal(r.W_hi, all_w.max(axis=-1))
+    assert np.all(r.W_hi > r.W_lo)
+    span = r.W_hi - r.W_lo
+    np.testing.assert_allclose(r.P, (r.W - r.W_lo) / span, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.candidate_P, (r.candidate_W - r.W_lo[:, None]) / span[:, None],
+                               rtol=0, atol=1e-12)
+    # Per target with two of them (two live enemies change T, so W, but not the rule).
+    two = score_fleet(fleet, np.array([target, CLOSE_TARGET]), SMALL)
+    assert two.W_lo.shape == two.W_hi.shape == (2, fleet.shape[0])
+    for j in range(2):
+        all_w = np.concatenate([two.candidate_W[j], two.W[j][:, None]], axis=-1)
+        assert np.array_equal(two.W_lo[j], all_w.min(axis=-1))
+        assert np.array_equal(two.W_hi[j], all_w.max(axis=-1))
+
+
 def test_safe_distance_excludes_candidates_near_other_uavs() -> None:
     # Park UAV2 on a candidate of UAV1: every candidate within 500 m of it is infeasible for
     # UAV1 and the best point keeps clear.

@@ -93,6 +93,10 @@ class FleetScores:
     best_P: FloatArray
     best_F: FloatArray
     best_index: FloatArray
+    W_lo: FloatArray
+    """The smallest W over the candidates and where the UAV is now: P's normalisation
+    ``P = (W - W_lo) / (W_hi - W_lo)`` (non-finite W ignored)."""
+    W_hi: FloatArray
     candidate_xy: FloatArray = field(repr=False)
     candidate_W: FloatArray = field(repr=False)
     candidate_P: FloatArray = field(repr=False)
@@ -152,10 +156,12 @@ def _distance_term(
     grid: _Grid, missile_range_m: float, radar_range_m: float, height_m: FloatArray,
     weight: float = 1.0,
 ) -> FloatArray:
-    """``weight * Tsd`` over the grid for each height: (*height.shape, c), computed (and
-    weighted) once per height."""
+    """``weight * Tsd`` over the grid for each height, broadcastable to (*height.shape, c)
+    (one row for all when every height is the same), computed (and weighted) once per
+    height."""
     flat = np.ravel(height_m)
-    if flat.size and bool((flat == flat[0]).all()):  # one altitude for all: the usual case
+    heights = flat.tolist()
+    if heights and heights.count(heights[0]) == len(heights):  # one altitude: the usual case
         unique, inverse = flat[:1], np.zeros(flat.size, dtype=np.intp)
     else:
         unique, inverse = np.unique(height_m, return_inverse=True)
@@ -170,7 +176,8 @@ def _distance_term(
             grid.tsd_rows.clear()
         grid.tsd_rows[key] = tsd
     if unique.size == 1:
-        return np.broadcast_to(tsd[0], (*np.shape(height_m), grid.range_m.size))
+        row: FloatArray = tsd[0].reshape((1,) * np.ndim(height_m) + tsd.shape[-1:])
+        return row
     return tsd[inverse.reshape(np.shape(height_m))]
 
 
@@ -197,12 +204,26 @@ def _relative_T(ours_E: float, n: int, enemy_E: float, k: int, exponent_x: float
 
 def candidate_points(targets: ArrayLike, params: ScoringParams) -> FloatArray:
     """Polar grid (k, c, 2) fixed in each target's frame: ranges 0.5 D_M .. 1.5 D_Rmax."""
-    t = np.atleast_2d(as_float(targets))
+    return np.moveaxis(_candidate_planes(np.atleast_2d(as_float(targets)), params), 0, -1)
+
+
+def _candidate_planes(t: FloatArray, params: ScoringParams) -> FloatArray:
+    """:func:`candidate_points` as x and y planes (2, k, c), each contiguous."""
     g = _grid(params)
     ct, st = np.cos(t[:, THETA, None]), np.sin(t[:, THETA, None])
-    x = t[:, X, None] + g.range_m * (g.cos_b * ct - g.sin_b * st)
-    y = t[:, Y, None] + g.range_m * (g.sin_b * ct + g.cos_b * st)
-    return np.stack([x, y], axis=-1)
+    out = np.empty((2, t.shape[0], g.range_m.size))
+    x, y, tmp = out[0], out[1], np.empty(out.shape[1:])
+    np.multiply(g.cos_b, ct, out=x)
+    np.multiply(g.sin_b, st, out=tmp)
+    x -= tmp
+    x *= g.range_m
+    x += t[:, X, None]
+    np.multiply(g.sin_b, ct, out=y)
+    np.multiply(g.cos_b, st, out=tmp)
+    y += tmp
+    y *= g.range_m
+    y += t[:, Y, None]
+    return out
 
 
 def _neighbour_terms(
@@ -369,7 +390,8 @@ def score_fleet(
     # Candidates (k, c, 2). S and the exposure X at each: the cached geometric part (c,)
     # plus the speed index (k, n, 1) and the distance index per altitude.
     grid = _grid(params)
-    cand = candidate_points(tgt, params)
+    cand_planes = _candidate_planes(tgt, params)  # (2, k, c)
+    c = cand_planes.shape[-1]
     # Full-size (k, n, c) arrays are built in place: each new one is a fresh mapping of
     # memory (page faults) at 50 UAVs x 1536 candidates.
     s_c = np.add(grid.ours_geometric, ours_w[2] * now.Tv[..., None])  # Tv of V_T / V_i
@@ -379,10 +401,10 @@ def score_fleet(
     # delta (k, n, c, 2) = candidate - UAV, stored as planes so each component is
     # contiguous (subtracting from contiguous candidate planes is several times faster
     # than from the interleaved (k, c, 2) array); the neighbour terms reuse it.
-    planes = np.empty((2, k, n, cand.shape[1]))
+    planes = np.empty((2, k, n, c))
     for axis in (0, 1):
-        np.subtract(np.ascontiguousarray(cand[..., axis])[:, None, :],
-                    uav_xy[None, :, axis, None], out=planes[axis])
+        np.subtract(cand_planes[axis, :, None, :], uav_xy[None, :, axis, None],
+                    out=planes[axis])
     defense_c, feasible = _candidate_terms(planes, params, as_float(v_reach), tgt)
     del planes
     defense_now, _ = _neighbour_terms(uav_xy[None], uav_xy, params)
@@ -391,7 +413,7 @@ def score_fleet(
     # W = b1 T + b2 S (total_advantage, in place; the sum is the same either way round),
     # written straight into the candidate columns of "candidates + where we are now".
     w_now = total_advantage(relative_T, now.S, params.b1, params.b2)
-    w_all = np.empty((k, n, cand.shape[1] + 1))
+    w_all = np.empty((k, n, c + 1))
     w_c = w_all[..., :-1]
     np.multiply(s_c, params.b2, out=w_c)
     w_c += params.b1 * as_float(relative_T)
@@ -403,25 +425,45 @@ def score_fleet(
     f_c += defense_c
     del defense_c
     x_c = np.add(grid.enemy_geometric, enemy_w[2] * threat_now.Tv[..., None])
-    x_c += enemy_w[3] * _distance_term(grid, *enemy_r, tgt[:, ALT])[:, None, :]
+    x_c += _distance_term(grid, *enemy_r, tgt[:, ALT], enemy_w[3])[:, None, :]
     x_c *= params.eta3
     f_c -= x_c
     del x_c
     f_now = params.eta1 * w_now + params.eta2 * defense_now - params.eta3 * threat_now.S
 
-    # P over the candidate set plus "where we are now" (the last column).
-    p_all = normalise(w_all, axis=-1)
+    # P over the candidate set plus "where we are now" (the last column): normalise, with
+    # its span kept (the planner scores its run-in hit points against it).
+    w_lo = w_all.min(axis=-1, keepdims=True)
+    w_hi = w_all.max(axis=-1, keepdims=True)
+    if np.isfinite(w_lo).all() and np.isfinite(w_hi).all():  # then so is every value
+        span = w_hi - w_lo
+        flat = ~(span > 0.0)
+        span[flat] = 1.0  # max = min: every value is the extreme, P = 1
+        p_all = w_all - w_lo
+        p_all /= span
+        if flat.any():
+            p_all = np.where(flat, 1.0, p_all)
+    else:
+        p_all = normalise(w_all, axis=-1)
+        finite = np.isfinite(w_all)
+        w_lo = np.where(finite, w_all, np.inf).min(axis=-1, keepdims=True)
+        w_hi = np.where(finite, w_all, -np.inf).max(axis=-1, keepdims=True)
     p_c, p_now = p_all[..., :-1], p_all[..., -1]
     w_c = np.ascontiguousarray(w_c)  # reported; the (k, n, c) copy callers had before
 
     eligible: BoolArray = p_c > params.p_best_min
     eligible &= feasible
-    best = np.argmax(np.where(eligible, f_c, -np.inf), axis=-1)  # (k, n)
-    has_best = np.take_along_axis(eligible, best[..., None], -1)[..., 0]
-    best_xy = np.take_along_axis(cand[:, None, :, :], best[..., None, None], axis=2)[..., 0, :]
-    best_xy = np.where(has_best[..., None], best_xy, np.nan)
-    best_p = np.where(has_best, np.take_along_axis(p_c, best[..., None], -1)[..., 0], np.nan)
-    best_f = np.where(has_best, np.take_along_axis(f_c, best[..., None], -1)[..., 0], np.nan)
+    masked = np.where(eligible, f_c, -np.inf).reshape(k * n, c)
+    best = np.argmax(masked, axis=-1)  # (k n,)
+    rows = np.arange(k * n)
+    has_best = eligible.reshape(k * n, c)[rows, best]
+    nan = np.where(has_best, 0.0, np.nan)  # NaN where no candidate qualifies
+    best_f = (masked[rows, best] + nan).reshape(k, n)
+    best_p = (p_c.reshape(k * n, c)[rows, best] + nan).reshape(k, n)
+    k_of = rows // n
+    best_xy = np.stack([cand_planes[0, k_of, best] + nan, cand_planes[1, k_of, best] + nan],
+                       -1).reshape(k, n, 2)
+    best_index = np.where(has_best, best, -1).astype(np.float64).reshape(k, n)
 
     def out(a: Any) -> Any:
         return a[0] if single else a
@@ -435,7 +477,7 @@ def score_fleet(
         W=out(w_now), P=out(p_now), F=out(f_now), defense=out(defense_now),
         pseudo_xy=out(np.stack([px, py], -1)),
         best_xy=out(best_xy), best_P=out(best_p), best_F=out(best_f),
-        best_index=out(np.where(has_best, best, -1).astype(np.float64)),
-        candidate_xy=out(cand), candidate_W=out(w_c), candidate_P=out(p_c),
-        candidate_F=out(f_c), candidate_feasible=out(feasible),
+        best_index=out(best_index), W_lo=out(w_lo[..., 0]), W_hi=out(w_hi[..., 0]),
+        candidate_xy=out(np.moveaxis(cand_planes, 0, -1)), candidate_W=out(w_c),
+        candidate_P=out(p_c), candidate_F=out(f_c), candidate_feasible=out(feasible),
     )
