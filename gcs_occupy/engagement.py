@@ -56,6 +56,7 @@ from .scorecard import (
     escaped,
     off_boresight_rad,
 )
+from .track_filter import filter_for
 from .tracks import TrackTable
 
 _EPS_S = 1e-9
@@ -151,13 +152,15 @@ class _View:
     def __init__(self, scene: Scene, track_timeout_s: float) -> None:
         mission = scene.mission
         self.scene = scene
-        self.tracks = TrackTable(coast_s=2.0, drop_s=max(10.0, track_timeout_s))
+        self.tracks = TrackTable(coast_s=2.0, drop_s=max(10.0, track_timeout_s),
+                                 track_filter=filter_for(mission))
         self.track_id = mission.enemy.icao_address & 0xFFFFFF
         self.surveillance_m = mission.sim.surveillance_range_m
         self.telemetry_dt_s = 1.0 / mission.sim.telemetry_rate_hz
         self.adsb_dt_s = 1.0 / ADSB_RATE_HZ
         self.next_telemetry_s = 0.0
         self.next_adsb_s = 0.0
+        self.adsb_seq = -1  # the scene's last target report taken
         self.rows: list[list[float]] = []
         self.alive: list[bool] = []
         self.last_track: TrackState | None = None
@@ -169,9 +172,9 @@ class _View:
         sc = self.scene
         t = sc.t_s
         if t + _EPS_S >= self.next_telemetry_s:
-            s = sc.state
-            self.rows = np.stack([s.x_m, s.y_m, s.alt_m, s.theta_rad, s.v_mps], -1).tolist()
-            self.alive = s.alive.tolist()
+            # as the telemetry says it: reported position, course and speed over the ground
+            self.rows = sc.reported_fleet().tolist()
+            self.alive = sc.state.alive.tolist()
             self.next_telemetry_s = max(self.next_telemetry_s + self.telemetry_dt_s, t)
         if t + _EPS_S >= self.next_adsb_s:
             self.next_adsb_s = max(self.next_adsb_s + self.adsb_dt_s, t)
@@ -182,11 +185,15 @@ class _View:
             d = np.hypot(s.x_m[live] - tg.x_m, s.y_m[live] - tg.y_m)
             if float(d.min()) > self.surveillance_m:
                 return
+            rep = sc.target_report()  # as the fleet forwards it: each report once
+            if rep is None or rep.seq <= self.adsb_seq:
+                return
+            self.adsb_seq = rep.seq
             o = sc.mission.origin
-            lat, lon, _ = planning_to_geodetic(tg.x_m, tg.y_m, tg.alt_m, o.lat_deg, o.lon_deg,
-                                               o.alt_m)
-            self.tracks.update(Track(self.track_id, tg.x_m, tg.y_m, tg.alt_m, tg.theta_rad,
-                                     tg.v_mps, float(lat), float(lon), tg.name, "adsb"), t)
+            lat, lon, _ = planning_to_geodetic(rep.x_m, rep.y_m, rep.alt_m, o.lat_deg,
+                                               o.lon_deg, o.alt_m)
+            self.tracks.update(Track(self.track_id, rep.x_m, rep.y_m, rep.alt_m, rep.theta_rad,
+                                     rep.v_mps, float(lat), float(lon), tg.name, "adsb"), t)
 
     def vehicles(self) -> list[VehicleState]:
         sc = self.scene

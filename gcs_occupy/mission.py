@@ -260,6 +260,7 @@ class Planner:
     track_filter: str = "imm"
     track_sigma_m: float = 30.0
     track_sigma_mps: float = 5.0
+    track_latency_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -307,6 +308,12 @@ class Realism:
     @property
     def windy(self) -> bool:
         return self.wind_speed_mps > 0.0 or self.gust_sigma_mps > 0.0
+
+    def changed(self) -> dict[str, Any]:
+        """The keys whose values differ from the defaults, in :data:`REALISM_KEYS` order."""
+        default = Realism()
+        return {k: getattr(self, k) for k in REALISM_KEYS
+                if getattr(self, k) != getattr(default, k)}
 
     @property
     def target_sensor(self) -> bool:
@@ -622,6 +629,7 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         track_filter=p.text("track_filter", "imm", TRACK_FILTERS),
         track_sigma_m=p.number("track_sigma_m", 30.0, gt=0, le=10_000),
         track_sigma_mps=p.number("track_sigma_mps", 5.0, gt=0, le=500),
+        track_latency_s=p.number("track_latency_s", 0.0, ge=0, le=5),
     )
     if planner.safe_distance_m >= planner.optimal_spacing_m:
         p.fail("must be below optimal_spacing_km", "safe_distance_km")

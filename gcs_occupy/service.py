@@ -49,6 +49,7 @@ from .record import RunRecorder, default_run_dir
 from .runview import WEIGHT_KEYS, Snapshot, Surface
 from .scorecard import ExitState, RunScore, decide_outcome, off_boresight_rad
 from .scorecard import escaped as target_escaped
+from .track_filter import filter_for
 from .tracks import (
     RANK_EXTERNAL,
     RANK_SURVEILLANCE,
@@ -127,7 +128,8 @@ class Engagement:
             coast_s=2.0, drop_s=max(10.0, mission.planner.track_timeout_s),
             target_id=designated_target(mission, options.track_id),
             bounds=TrackBounds.for_mission(mission), on_event=self.event,
-            observers_xy=[(u.x_m, u.y_m) for u in mission.uavs])
+            observers_xy=[(u.x_m, u.y_m) for u in mission.uavs],
+            track_filter=filter_for(mission))
         self.snapshot = Snapshot(mission, speedup=clock.speedup, lockstep=clock.lockstep)
         self.listeners: list[Callable[[Snapshot], None]] = []
         self.backend: Any = None

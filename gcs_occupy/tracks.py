@@ -31,6 +31,10 @@ Trust (issue 8):
 
 Every operation costs O(1) per report and O(shown) per planning cycle, however many
 foreign tracks arrive.
+
+Filtered (``track_filter``, :func:`gcs_occupy.track_filter.filter_for`): each track (the
+target per source rank) keeps a tracking filter fed with its believed reports, and its
+estimate is the filter's prediction instead of the last report flown straight on.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ from typing import Any
 
 from .link.convert import Track
 from .mission import Mission
+from .track_filter import ImmFilter
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +165,8 @@ class TrackTable:
     def __init__(self, coast_s: float = 2.0, drop_s: float = 10.0, *,
                  target_id: int | None = None, bounds: TrackBounds | None = None,
                  cap: int = TRACK_CAP, on_event: EventSink | None = None,
-                 observers_xy: Iterable[tuple[float, float]] = ()) -> None:
+                 observers_xy: Iterable[tuple[float, float]] = (),
+                 track_filter: Callable[[], ImmFilter] | None = None) -> None:
         if not 0 < coast_s <= drop_s:
             raise ValueError("need 0 < coast_s <= drop_s")
         if cap < 2:
@@ -188,6 +194,9 @@ class TrackTable:
         self._logged: set[tuple[int, str]] = set()
         self._suppressed_said = False
         self._full_said = False
+        # One filter per (track id, the target's source rank or None for a foreign track).
+        self._new_filter = track_filter
+        self._filters: dict[tuple[int, int | None], ImmFilter] = {}
 
     # -- what comes in ------------------------------------------------------------------
     def observe(self, xy: Iterable[tuple[float, float]]) -> None:
@@ -223,6 +232,11 @@ class TrackTable:
             return None
         entry = (track, t_s)
         self.updates += 1
+        if self._new_filter is not None:
+            key = (track.track_id, rank if is_target else None)
+            if same is None or key not in self._filters:  # a new contact: a new filter
+                self._filters[key] = self._new_filter()
+            self._filters[key].update(t_s, track.x_m, track.y_m, track.theta_rad, track.v_mps)
         if is_target:
             self._target[rank] = entry
             self.target_updates += 1
@@ -233,7 +247,8 @@ class TrackTable:
             self._foreign.move_to_end(track.track_id)
             return None
         if len(self._foreign) >= self.cap - 1:  # one place is always the target's
-            self._foreign.popitem(last=False)
+            evicted, _ = self._foreign.popitem(last=False)
+            self._filters.pop((evicted, None), None)
             self.evicted += 1
             if not self._full_said:
                 self._full_said = True
@@ -304,6 +319,7 @@ class TrackTable:
         if track_id == self.target_id:
             self._target.clear()
         self._foreign.pop(track_id, None)
+        self._filters.pop((track_id, None), None)
 
     # -- what goes out ------------------------------------------------------------------
     def __len__(self) -> int:
@@ -325,11 +341,18 @@ class TrackTable:
         age = t_s - seen_t
         # Every estimate is propagated to now; "coasting" flags a stale one.
         dt = max(age, 0.0)
-        moved = replace(
-            track,
-            x_m=track.x_m + dt * track.v_mps * math.cos(track.theta_rad),
-            y_m=track.y_m + dt * track.v_mps * math.sin(track.theta_rad),
-        )
+        rank = (next((r for r, e in self._target.items() if e is entry), None)
+                if track.track_id == self.target_id else None)
+        f = self._filters.get((track.track_id, rank))
+        if f is not None:
+            x, y, theta, v = f.predict(t_s)
+            moved = replace(track, x_m=x, y_m=y, theta_rad=theta, v_mps=v)
+        else:
+            moved = replace(
+                track,
+                x_m=track.x_m + dt * track.v_mps * math.cos(track.theta_rad),
+                y_m=track.y_m + dt * track.v_mps * math.sin(track.theta_rad),
+            )
         return TrackEstimate(moved, t_s, age, coasting=age > self.coast_s)
 
     def _expire(self, t_s: float) -> None:
@@ -346,6 +369,7 @@ class TrackTable:
             if t_s - seen_t <= self.drop_s:
                 break
             del foreign[track_id]
+            self._filters.pop((track_id, None), None)
             self.expired += 1
 
     def engaged(self, t_s: float) -> TrackEstimate | None:

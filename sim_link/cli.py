@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from gcs_occupy.catalog import resolve_mission
-from gcs_occupy.mission import FLAVOURS, Fault, MissionError, load_mission
+from gcs_occupy.mission import (
+    FLAVOURS,
+    REALISM_KEYS,
+    Fault,
+    MissionError,
+    load_mission,
+    with_realism,
+)
 from gcs_occupy.protocol import DONE_NAME, GRANT_NAME, LOCKSTEP_IDLE_EXIT_S, REFEREE_COMPID
 
 from .faults import FaultSpecError, parse_flag
@@ -130,12 +137,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the vehicle fails (stops talking) at a mission time")
     p.add_argument("--gps-fault", action="append", default=[], metavar="SYSID:START[:END]",
                    help="GPS unhealthy between two mission times")
+    realism = p.add_argument_group(
+        "realism", "model error: the mission's [sim] keys of the same names (default: the "
+                   "mission's; every one off unless it says otherwise)")
+    for key, text in REALISM_KEYS.items():
+        mode = key == "gps_fault_mode"
+        realism.add_argument("--" + key.replace("_", "-"), dest="sim_" + key,
+                             type=str if mode else float, metavar="MODE" if mode else "X",
+                             help=text)
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
 
 
 async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
     mission = load_mission(resolve_mission(args.mission))  # a file, or a shipped mission's name
+    realism = {k: getattr(args, "sim_" + k) for k in REALISM_KEYS
+               if getattr(args, "sim_" + k) is not None}
+    if realism:  # validated as the file's keys are
+        mission = with_realism(mission, realism, f"{args.mission} (flags)")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise _BadInput(f"--duration must be > 0, got {args.duration}")
     loop = asyncio.get_running_loop()
@@ -157,6 +176,10 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
             print(f"TARGET {tg.name} icao=0x{tg.icao_address:06X} motion={tg.motion} "
                   f"reported as ADSB_VEHICLE by every vehicle within "
                   f"{mission.sim.surveillance_range_m / 1000:g} km")
+            changed = mission.sim.realism.changed()
+            if changed:
+                print("realism: " + " ".join(f"{k}={v:g}" if isinstance(v, float) else
+                                             f"{k}={v}" for k, v in changed.items()))
             speed = "max" if math.isinf(fleet.speedup) else f"{fleet.speedup:g}"
             pace = "lockstep" if args.lockstep else f"speedup {speed}"
             print(f"ready: {len(fleet.endpoints)} vehicles, {pace}", flush=True)
