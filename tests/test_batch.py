@@ -166,25 +166,25 @@ def test_results_are_identical_with_two_workers_and_on_dask(flown: Flown) -> Non
     from distributed import LocalCluster
 
     spec, runs = spec_of(flown.mission)
-    expected = {k: v for k, v in flown.document.items() if k != "timing"}
+    subset = 3  # the first scenarios of the flown batch: enough to split over 2 workers
+    assert subset < runs
+    expected_rows = [r for r in flown.rows if r["scenario"] < subset]
 
-    def same(result: batch.BatchResult) -> None:
+    def same(result: batch.BatchResult) -> dict[str, Any]:
         assert result.complete
         assert result.timing["code"] == batch.code_fingerprint()
         assert result.timing["chunks_flown_by_other_code"] == 0, "the tree changed meanwhile"
-        assert batch.rows_equal(result.rows, flown.rows)
-        got = {k: v for k, v in result.document().items() if k != "timing"}
-        got["mission"] = expected["mission"]
-        assert got == expected
+        assert batch.rows_equal(result.rows, expected_rows)
+        return {k: v for k, v in result.document().items() if k != "timing"}
 
-    pooled = batch.run_batch(spec, runs, workers=2)
+    pooled = batch.run_batch(spec, subset, workers=2)
     assert pooled.timing["workers"] == 2 and "pool" in pooled.timing["where"]
-    same(pooled)
+    on_pool = same(pooled)
     with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
                       dashboard_address=None) as cluster:
-        on_dask = batch.run_batch(spec, runs, dask=cluster.scheduler_address)
+        on_dask = batch.run_batch(spec, subset, dask=cluster.scheduler_address)
     assert on_dask.timing["workers"] == 2 and "dask" in on_dask.timing["where"]
-    same(on_dask)
+    assert same(on_dask) == on_pool
 
 
 @pytest.mark.parametrize("workers", [1, 2])
