@@ -10,19 +10,22 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import sys
 import tempfile
 import time
 import uuid
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from broker import Broker, running_broker
-from runs import PAPER_MISSION, Run, occupy_run
+from runs import FREE_RUNS, PAPER_MISSION, Run, occupy_run, start_free_runs
 
 SESSION_TAG = "GCS_OCCUPY_TEST_SESSION"
 
@@ -56,7 +59,34 @@ def tagged_processes(tag: str) -> dict[int, str]:
     return found
 
 
+_free: dict[str, Any] = {}  # the free-running runs' pool, folder and futures
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the free-running runs (2x, a minute of mostly waiting) as the session starts,
+    if any selected test reads them: they fly beside the rest of the suite."""
+    if any("free_runs" in getattr(item, "fixturenames", ()) for item in session.items):
+        _start_free_runs()
+
+
+def _start_free_runs() -> None:
+    if not _free:
+        _free["folder"] = Path(tempfile.mkdtemp(prefix="occupy-free-runs-"))
+        _free["pool"] = ThreadPoolExecutor(len(FREE_RUNS), thread_name_prefix="free-run")
+        _free["runs"] = start_free_runs(_free["folder"], _free["pool"])
+
+
+@pytest.fixture(scope="session")
+def free_runs() -> dict[str, Run]:
+    """The free-running runs (tests/runs.py FREE_RUNS), as they ended."""
+    _start_free_runs()
+    return {name: future.result() for name, future in _free["runs"].items()}
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if _free:
+        _free["pool"].shutdown(wait=True)  # each run is bounded by its own timeout
+        shutil.rmtree(_free["folder"], ignore_errors=True)
     tag = os.environ.get(SESSION_TAG)
     left = tagged_processes(tag) if tag else {}
     if not left:

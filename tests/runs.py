@@ -152,3 +152,32 @@ def tlog_messages(path: Path, types: Sequence[str] | None = None) -> list[Any]:
             out.append(msg)
     finally:
         conn.close()
+
+
+# -- the free-running runs ---------------------------------------------------------------------
+FREE_SPEEDUP = 2.0
+FREE_TIMEOUT_S = 150.0  # about 100 mission s at 2x, start-up and shutdown
+FREE_RUNS = {
+    "mavsdk": ["--backend", "mavsdk"],  # PX4 flavour; MAVSDK always flies free
+    "ardupilot": ["--no-lockstep", "--flavour", "ardupilot"],
+}
+
+
+def near_mission(folder: Path) -> Path:
+    """The paper's mission with the target starting at (30, 30) km: a shorter engagement."""
+    text = PAPER_MISSION.read_text()
+    assert text.count("position_km = [50, 50]") == 1
+    path = folder / "paper_near.toml"
+    path.write_text(text.replace("position_km = [50, 50]", "position_km = [30, 30]"))
+    return path
+
+
+def start_free_runs(folder: Path, pool: Any) -> dict[str, Any]:
+    """The free-running runs (``FREE_RUNS``, 2x, the near geometry), started on ``pool``
+    (a ThreadPoolExecutor): futures of their :class:`Run`. At 2x each mostly waits, so they
+    fly beside whatever else runs (the session starts them first: conftest)."""
+    near = near_mission(folder)
+    return {name: pool.submit(occupy_run, near, folder / name, *args, "--duration", "300",
+                              speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
+            for name, args in FREE_RUNS.items()}
+

@@ -25,13 +25,13 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from runs import (
+    FREE_SPEEDUP,
     PAPER_MISSION,
     REPO,
     Run,
@@ -50,10 +50,8 @@ from sim_link.testing import fleet_process, free_udp_ports
 pytestmark = pytest.mark.slow
 
 SPEEDUP = math.inf  # lockstep, as fast as both sides can
-FREE_SPEEDUP = 2.0
 DURATION = ["--duration", "300"]
 RUN_TIMEOUT_S = 120.0  # a lockstepped run takes 10-30 s by the machine's load; generous
-FREE_TIMEOUT_S = 150.0  # about 100 mission s at 2x, start-up and shutdown
 GCS_SYSID = 255
 CMD_DO_REPOSITION = 192
 LEAD_MATCH_M = 5.0  # "within a few metres": leads are logged to 0.1 m, lat/lon_int ~1 cm
@@ -326,15 +324,6 @@ def test_ardupilot_tlog_holds_the_reposition_commands(ardupilot_run: Run,
     assert_tlog_holds_setpoints(ardupilot_run, mission, "COMMAND_INT")
 
 
-def _near_mission(folder: Path) -> Path:
-    """The paper's mission with the target starting at (30, 30) km: a shorter engagement."""
-    text = PAPER_MISSION.read_text()
-    assert text.count("position_km = [50, 50]") == 1
-    path = folder / "paper_near.toml"
-    path.write_text(text.replace("position_km = [50, 50]", "position_km = [30, 30]"))
-    return path
-
-
 def assert_free_engagement(run: Run, mission: Mission) -> None:
     assert_target_destroyed(run)
     assert_no_losses(run)
@@ -342,25 +331,6 @@ def assert_free_engagement(run: Run, mission: Mission) -> None:
     assert run.report is not None and run.report["lockstep"] is False
     assert 0.0 <= run.report["late_fraction"] <= 1.0
     assert run.report["min_separation_m"] >= mission.planner.safe_distance_m, run.describe()
-
-
-FREE_RUNS = {
-    "mavsdk": ["--backend", "mavsdk"],  # PX4 flavour; MAVSDK always flies free
-    "ardupilot": ["--no-lockstep", "--flavour", "ardupilot"],
-}
-
-
-@pytest.fixture(scope="module")
-def free_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
-    """The free-running runs, flown at the same time: at 2x each mostly waits, and two of
-    them side by side cost the suite one run's wall time."""
-    base = tmp_path_factory.mktemp("free")
-    near = _near_mission(base)
-    with ThreadPoolExecutor(len(FREE_RUNS)) as pool:
-        futures = {name: pool.submit(occupy_run, near, base / name, *args, *DURATION,
-                                     speedup=FREE_SPEEDUP, timeout_s=FREE_TIMEOUT_S)
-                   for name, args in FREE_RUNS.items()}
-        return {name: f.result() for name, f in futures.items()}
 
 
 @pytest.mark.peer
