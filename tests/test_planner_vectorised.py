@@ -251,9 +251,11 @@ class _Checked(Planner):
 
 
 # Recorded with the per-UAV code checking every cycle (re-recorded when the in-process runner
-# moved onto the bundled fleet's scene, issue 11): phase events, releases (t, sysid, range,
-# P), the number of deconflict events, and fsum over every cycle's setpoints of course, speed
-# and lead x + y.
+# moved onto the bundled fleet's scene, issue 11, and again when it read the vehicles and the
+# target as the scene reports them, with the planner as it was before its speed-up, which the
+# optimised planner reproduces exactly): phase events, releases (t, sysid, range, P), the
+# number of deconflict events, and fsum over every cycle's setpoints of course, speed and
+# lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
         cycles=1345, deconflict=3,
@@ -264,20 +266,20 @@ FROZEN: dict[int, dict[str, Any]] = {
                 (129.5, "phase OCCUPY->ATTACK (in missile range)"),
                 (129.5, "release 2 on 14729217 at 2981 m P=0.89"),
                 (129.6, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.5, 2, 2980.6104707518775, 0.8920626092853712)],
-        sums=(11531.80715406465, 1737669.9795820266, 69971233.82582282),
+        releases=[(129.5, 2, 2980.6438601065583, 0.8920489590721095)],
+        sums=(11531.805503935937, 1737669.9795820266, 69970982.02923605),
         tasks={"egress": 150, "occupy": 972, "slot": 1122, "track": 1791}),
     12: dict(
-        cycles=1346, deconflict=21,
+        cycles=1345, deconflict=21,
         events=[(0.1, "phase CONNECT->ARM_TAKEOFF"), (0.1, "phase ARM_TAKEOFF->FORM_UP"),
                 (0.1, "attack side right of the track"), (0.1, "phase FORM_UP->TRACK (formed up)"),
                 (56.1, "phase TRACK->OCCUPY (leader 1 run-in clear)"),
                 (92.4, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.6, "release 1 on 14729217 at 2965 m P=0.89"),
-                (129.70000000000002, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.6, 1, 2964.9826770169357, 0.8923410748304272)],
-        sums=(45812.11658362284, 7155664.262306686, 318882915.9536904),
-        tasks={"egress": 600, "escape": 19, "occupy": 4031, "slot": 6160, "track": 5342}),
+                (129.5, "release 1 on 14729217 at 3000 m P=0.89"),
+                (129.6, "phase ATTACK->EGRESS (target destroyed)")],
+        releases=[(129.5, 1, 2999.9270867127825, 0.8907056000795076)],
+        sums=(45757.51859739683, 7149938.753291427, 318801610.3028474),
+        tasks={"egress": 600, "escape": 19, "occupy": 4020, "slot": 6160, "track": 5341}),
 }
 
 
