@@ -101,7 +101,7 @@ from .model import (
     vsg_turn_rate,
     wrap_pi,
 )
-from .model._types import FloatArray, IntArray
+from .model._types import BoolArray, FloatArray, IntArray
 from .model.capability import cooperative_indices, relative_capability
 
 
@@ -864,34 +864,69 @@ class Planner:
         end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
         end[:, :, 3, 0] = sin_h
         rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
-        after = t >= tau[..., None]  # (s, J, K): past the turn
-        paths = table[np.arange(s)[:, None], rate_row, :2]  # the arc's x and y, (s, J, 2, K)
-        np.copyto(paths, end[:, :, :2], where=after[:, :, None, :])
+        uav_rows = np.arange(s)[:, None]
+        rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
+        rel_y = rel_xy[:, 1, None, None]
+        cos_half = math.cos(min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi))
+        cos_bore = math.cos(_BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad)
+        zone_m = e.side.radar_range_m * _RANGE_MARGIN
+        hit_m = _HIT_RANGE_FRACTION * mission.ours.missile_range_m
 
-        def direction(q: tuple[IntArray, ...]) -> tuple[FloatArray, FloatArray]:
-            """cos and sin of the heading at samples ``q`` = (UAV, option, sample) indices:
-            on the arc while turning, the option's heading after."""
-            row, past = rate_row[q[0], q[1]], after[q]
-            return (np.where(past, cos_h[q[1]], table[q[0], row, 2, q[2]]),
-                    np.where(past, sin_h[q[1]], table[q[0], row, 3, q[2]]))
+        def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray
+                  ) -> tuple[BoolArray, BoolArray]:
+            """(in the enemy's zone, a hit) at relative positions flying headings ``cos_p,
+            sin_p``. Sector tests without arctan2: off-nose < half <=> x > D cos(half);
+            off-boresight <= limit <=> LOS . heading >= D cos(limit), LOS = -(x, y)."""
+            dist = np.hypot(x, y)
+            outside = x <= dist * cos_half
+            zone = (dist < zone_m) & ~outside
+            hit = (dist <= hit_m) & outside
+            hit &= -(x * cos_p + y * sin_p) >= dist * cos_bore
+            return zone, hit
 
-        straight = af.v_max_mps * np.maximum(t - tau[..., None], 0.0)
-        x = (paths[:, :, 0] + straight * cos_h[None, :, None]
-             + (rel_xy[:, 0, None, None] - target_v_mps * t))
-        y = paths[:, :, 1] + straight * sin_h[None, :, None] + rel_xy[:, 1, None, None]
+        # While turning (t < tau) a sample depends on the option only through its rate row
+        # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
+        zone_row, hit_row = judge(table[:, :, 0] + rel_x, table[:, :, 1] + rel_y,
+                                  table[:, :, 2], table[:, :, 3])
+        turning = t < tau[..., None]  # (s, J, K)
+        in_zone = zone_row[uav_rows, rate_row] & turning
+        hit = hit_row[uav_rows, rate_row] & turning
 
-        # Sector tests without arctan2: off-nose < half  <=>  x > D cos(half).
-        dist = np.hypot(x, y)
-        half = min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi)
-        outside = x <= dist * math.cos(half)
-        in_zone = (dist < e.side.radar_range_m * _RANGE_MARGIN) & ~outside
-        hit = (dist <= _HIT_RANGE_FRACTION * mission.ours.missile_range_m) & outside
-        # Off-boresight <= limit  <=>  LOS . heading >= D cos(limit), LOS = -(x, y); only
-        # where the rest of a hit holds (a few samples).
-        near = np.nonzero(hit)
-        cos_p, sin_p = direction(near)
-        hit[near] = -(x[near] * cos_p + y[near] * sin_p) >= dist[near] * math.cos(
-            _BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad)
+        # After the turn the path is a straight line in the target frame, p(t) = c0 + u t:
+        # only the samples within (a margin of) the zone's radius can be in the zone or a
+        # hit, a few per option, so only those are judged (exactly as the full grid would).
+        cos_o, sin_o = cos_h[None, :], sin_h[None, :]
+        ux, uy = af.v_max_mps * cos_o - target_v_mps, af.v_max_mps * sin_o
+        c0x = end[:, :, 0, 0] + rel_xy[:, 0, None] - af.v_max_mps * cos_o * tau
+        c0y = end[:, :, 1, 0] + rel_xy[:, 1, None] - af.v_max_mps * sin_o * tau
+        qa = ux * ux + uy * uy
+        qb = c0x * ux + c0y * uy
+        reach = zone_m * 1.001 + 10.0
+        disc = qb * qb - qa * (c0x * c0x + c0y * c0y - reach * reach)
+        root = np.sqrt(np.maximum(disc, 0.0))
+        k_turn = np.minimum(np.ceil(tau), float(_PREDICT_T.size))  # first sample past the turn
+        k_lo = np.maximum(k_turn, np.floor((-qb - root) / qa) - 1.0)
+        k_hi = np.minimum(float(_PREDICT_T.size - 1), np.ceil((-qb + root) / qa) + 1.0)
+        count = np.where(disc >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0), 0.0).astype(np.intp)
+        n_post = int(count.sum())
+        if n_post:
+            # Flat indices: option o = (UAV, option) and sample k of each judged sample.
+            per = count.ravel()
+            o = np.repeat(np.arange(per.size), per)
+            k = np.repeat(k_lo.ravel().astype(np.intp) - (np.cumsum(per) - per), per)
+            k += np.arange(n_post)
+            n_opt, n_k = count.shape[1], _PREDICT_T.size
+            us = o // n_opt
+            cos_p, sin_p = np.take(cos_h, o - us * n_opt), np.take(sin_h, o - us * n_opt)
+            straight_p = af.v_max_mps * np.maximum(np.take(_PREDICT_T, k) - np.take(tau, o),
+                                                   0.0)
+            zone_p, hit_p = judge(
+                np.take(end[:, :, 0, 0], o) + straight_p * cos_p + np.take(rel_x, us * n_k + k),
+                np.take(end[:, :, 1, 0], o) + straight_p * sin_p + np.take(rel_xy[:, 1], us),
+                cos_p, sin_p)
+            np.put(in_zone, o * n_k + k, zone_p)
+            np.put(hit, o * n_k + k, hit_p)
+
         has_hit = hit.any(-1)
         first = np.where(has_hit, hit.argmax(-1), hit.shape[-1] - 1)  # (s, J)
         # Exposure before the first hit: the first in-zone sample must come later (or never).
@@ -904,9 +939,15 @@ class Planner:
         if rr.size == 0:
             return out
         kk = first[rr, jj]
-        hx, hy = x[rr, jj, kk], y[rr, jj, kk]
-        hcos, hsin = direction((rr, jj, kk))
-        hpsi = np.arctan2(hsin, hcos)
+        # The hit point and heading there, as the prediction's formula gives them.
+        row, past = rate_row[rr, jj], tau[rr, jj] <= _PREDICT_T[kk]
+        straight_h = af.v_max_mps * np.maximum(_PREDICT_T[kk] - tau[rr, jj], 0.0)
+        hx = (np.where(past, end[rr, jj, 0, 0], table[rr, row, 0, kk])
+              + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
+        hy = (np.where(past, end[rr, jj, 1, 0], table[rr, row, 1, kk])
+              + straight_h * sin_h[jj] + rel_y[rr, 0, 0])
+        hpsi = np.arctan2(np.where(past, sin_h[jj], table[rr, row, 3, kk]),
+                          np.where(past, cos_h[jj], table[rr, row, 2, kk]))
 
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
