@@ -7,6 +7,7 @@ the roles swapped give the defender's threat to the attacker.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -35,28 +36,43 @@ def angle_advantage(q_rad: ArrayLike, phi_rad: ArrayLike) -> FloatArray:
     return 1.0 - (np.abs(as_float(q_rad)) + np.abs(as_float(phi_rad))) / (2.0 * np.pi)
 
 
+def _select(out: Any, value: Any, where: Any) -> Any:
+    """``np.where(where, value, out)`` written into ``out`` when it is a fresh array of the
+    full shape (cheaper than np.where on the planner's small arrays); the same values."""
+    if isinstance(out, np.ndarray) and out.ndim and out.flags.writeable:
+        np.copyto(out, value, where=where)
+        return out
+    return np.where(where, value, out)
+
+
+def _speed_advantage(v: FloatArray) -> FloatArray:
+    out = np.exp(1.5 - v)
+    out = out * 0.1 if np.ndim(out) == 0 else np.multiply(out, 0.1, out=out)
+    mid = np.exp((0.6 - v) / 0.4)
+    out = _select(out, 0.94 * mid, v < 1.5)
+    return np.asarray(_select(out, 1.0 - 0.1 * v, v <= 0.6))
+
+
 def speed_advantage(speed_ratio: ArrayLike) -> FloatArray:
     """``Tv`` of the ratio ``v = V_defender / V_attacker`` (the paper's piecewise curve)."""
-    v = as_float(speed_ratio)
-    return np.where(
-        v <= 0.6,
-        1.0 - 0.1 * v,
-        np.where(v < 1.5, 0.94 * np.exp((0.6 - v) / 0.4), 0.1 * np.exp(1.5 - v)),
-    )
+    return _speed_advantage(as_float(speed_ratio))
+
+
+def _range_advantage(d: FloatArray, rm: FloatArray, rr: FloatArray) -> FloatArray:
+    # Pieces from the last to the first (np.where's nesting, outermost last); errors are
+    # the caller's to silence (rr = rm divides by zero in the middle piece).
+    out = 0.95 - 0.45 * (d - rm) / (rr - rm)  # the full shape: it has every input
+    out = _select(out, 0.5 * np.exp(-(d - rr) / rr), d > rr)
+    return np.asarray(_select(out, 1.0 - 0.05 * d / rm, d < rm))
 
 
 def range_advantage(
     distance_m: ArrayLike, missile_range_m: ArrayLike, radar_range_m: ArrayLike
 ) -> FloatArray:
     """``Tr``: performance advantage from the attacker's missile and radar ranges; continuous."""
-    d = as_float(distance_m)
-    rm = as_float(missile_range_m)
-    rr = as_float(radar_range_m)
     with np.errstate(divide="ignore", invalid="ignore"):
-        middle = 0.95 - 0.45 * (d - rm) / (rr - rm)
-    return np.where(
-        d < rm, 1.0 - 0.05 * d / rm, np.where(d <= rr, middle, 0.5 * np.exp(-(d - rr) / rr))
-    )
+        return _range_advantage(as_float(distance_m), as_float(missile_range_m),
+                                as_float(radar_range_m))
 
 
 def height_coefficient(height_m: ArrayLike) -> FloatArray:
@@ -69,7 +85,16 @@ def effective_missile_range(
 ) -> FloatArray:
     """``r_mh = min(r_m * height_coefficient(H), r_r)``, never negative."""
     stretched = as_float(missile_range_m) * height_coefficient(height_m)
-    return np.clip(stretched, 0.0, as_float(radar_range_m))
+    # np.clip(stretched, 0, r_r), the same values at a third of the cost on small arrays.
+    return np.minimum(np.maximum(stretched, 0.0), as_float(radar_range_m))
+
+
+def _distance_advantage(d: FloatArray, rm: FloatArray, rr: FloatArray, h: FloatArray
+                        ) -> FloatArray:
+    rmh = effective_missile_range(rm, rr, h)
+    out = 0.5 * np.exp(-(d - rmh) / (rr - rmh))  # the full shape: it has every input
+    out = _select(out, DISTANCE_TAIL * np.exp(-(d - rr) / rr), ~(d < rr))
+    return np.asarray(_select(out, 1.0, d < rmh))
 
 
 def distance_advantage(
@@ -79,14 +104,9 @@ def distance_advantage(
     height_m: ArrayLike,
 ) -> FloatArray:
     """``Tsd``: 1 inside the effective missile range, decaying past it; continuous at r_r."""
-    d = as_float(distance_m)
-    rr = as_float(radar_range_m)
-    rmh = effective_missile_range(missile_range_m, radar_range_m, height_m)
     with np.errstate(divide="ignore", invalid="ignore"):
-        middle = 0.5 * np.exp(-(d - rmh) / (rr - rmh))
-    return np.where(
-        d < rmh, 1.0, np.where(d < rr, middle, DISTANCE_TAIL * np.exp(-(d - rr) / rr))
-    )
+        return _distance_advantage(as_float(distance_m), as_float(missile_range_m),
+                                   as_float(radar_range_m), as_float(height_m))
 
 
 @dataclass(frozen=True)
@@ -116,13 +136,17 @@ def situation_from_geometry(
     attacker's; weights (4,) for (Ta, Tr, Tv, Tsd). Callers that score many placements with
     shared geometry (the candidate grid) pass small shapes that broadcast at the end.
     """
+    d, rm, rr = as_float(distance_m), as_float(missile_range_m), as_float(radar_range_m)
     ta = angle_advantage(q_rad, phi_rad)
-    tr = range_advantage(distance_m, missile_range_m, radar_range_m)
-    tv = speed_advantage(speed_ratio)
-    tsd = distance_advantage(distance_m, missile_range_m, radar_range_m, height_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tr = _range_advantage(d, rm, rr)
+        tv = _speed_advantage(as_float(speed_ratio))
+        tsd = _distance_advantage(d, rm, rr, as_float(height_m))
     w = as_float(weights)
     s = w[0] * ta + w[1] * tr + w[2] * tv + w[3] * tsd
-    ta, tr, tv, tsd = np.broadcast_arrays(ta, tr, tv, tsd, s)[:4]
+    shape = np.shape(s)
+    if not (ta.shape == tr.shape == tv.shape == tsd.shape == shape):
+        ta, tr, tv, tsd = np.broadcast_arrays(ta, tr, tv, tsd, s)[:4]
     return Situation(Ta=ta, Tr=tr, Tv=tv, Tsd=tsd, S=s)
 
 
