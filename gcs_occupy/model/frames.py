@@ -23,6 +23,9 @@ def wrap_2pi(angle_rad: ArrayLike) -> FloatArray:
     """Principal value in [0, 2*pi): the paper's ``MC(x)``."""
     wrapped = np.mod(as_float(angle_rad), TWO_PI)
     # np.mod of a tiny negative number can round up to exactly 2*pi.
+    if isinstance(wrapped, np.ndarray) and wrapped.ndim:  # a fresh array: in place
+        np.copyto(wrapped, 0.0, where=wrapped >= TWO_PI)
+        return wrapped
     return np.where(wrapped >= TWO_PI, 0.0, wrapped)
 
 

@@ -7,6 +7,7 @@ the roles swapped give the defender's threat to the attacker.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -197,14 +198,32 @@ def situation_pair(
     pair = np.empty((2, *shape))
     pair[0] = a
     pair[1] = d
-    lead = (2,) + (1,) * (len(shape) - 1)  # one value per direction, broadcast over the rest
     height = np.empty((2, *shape[:-1]))
     height[0] = height_m
     height[1] = defender_height_m
-    w = np.stack([as_float(weights), as_float(defender_weights)], -1).reshape(4, *lead)
-    both = situation_index(
-        pair, pair[::-1], np.array([ranges_m[0], defender_ranges_m[0]]).reshape(lead),
-        np.array([ranges_m[1], defender_ranges_m[1]]).reshape(lead), w, height)
+    ndim = len(shape) - 1
+    # Weights as tuples (the scoring parameters'): the constant arrays are cached.
+    if isinstance(weights, tuple) and isinstance(defender_weights, tuple):
+        rm, rr, w = _pair_arrays(tuple(ranges_m), tuple(defender_ranges_m), weights,
+                                 defender_weights, ndim)
+    else:
+        rm, rr, w = _pair_arrays.__wrapped__(ranges_m, defender_ranges_m, weights,
+                                             defender_weights, ndim)
+    both = situation_index(pair, pair[::-1], rm, rr, w, height)
     ours, theirs = (Situation(*(getattr(both, f)[k] for f in ("Ta", "Tr", "Tv", "Tsd", "S")))
                     for k in (0, 1))
     return ours, theirs
+
+
+@lru_cache(maxsize=32)
+def _pair_arrays(ranges_m: Any, defender_ranges_m: Any, weights: Any, defender_weights: Any,
+                 ndim: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`situation_pair`'s ranges (2, 1...) and weights (4, 2, 1...): one value per
+    direction, broadcast over ``ndim`` axes."""
+    lead = (2,) + (1,) * ndim
+    rm = np.array([ranges_m[0], defender_ranges_m[0]], dtype=np.float64).reshape(lead)
+    rr = np.array([ranges_m[1], defender_ranges_m[1]], dtype=np.float64).reshape(lead)
+    w = np.stack([as_float(weights), as_float(defender_weights)], -1).reshape(4, *lead)
+    for x in (rm, rr, w):
+        x.flags.writeable = False
+    return rm, rr, w

@@ -408,7 +408,9 @@ def score_fleet(
     defense_c, feasible = _candidate_terms(planes, params, as_float(v_reach), tgt)
     del planes
     defense_now, _ = _neighbour_terms(uav_xy[None], uav_xy, params)
-    defense_now = np.broadcast_to(np.diagonal(defense_now[0]), (k, n))
+    defense_now = np.diagonal(defense_now[0])[None, :]  # (1, n): the same for every target
+    if k > 1:
+        defense_now = np.broadcast_to(defense_now, (k, n))
 
     # W = b1 T + b2 S (total_advantage, in place; the sum is the same either way round),
     # written straight into the candidate columns of "candidates + where we are now".
@@ -461,21 +463,23 @@ def score_fleet(
     best_f = (masked[rows, best] + nan).reshape(k, n)
     best_p = (p_c.reshape(k * n, c)[rows, best] + nan).reshape(k, n)
     k_of = rows // n
-    best_xy = np.stack([cand_planes[0, k_of, best] + nan, cand_planes[1, k_of, best] + nan],
-                       -1).reshape(k, n, 2)
+    best_xy = np.empty((k, n, 2))
+    np.add(cand_planes[0, k_of, best].reshape(k, n), nan.reshape(k, n), out=best_xy[..., 0])
+    np.add(cand_planes[1, k_of, best].reshape(k, n), nan.reshape(k, n), out=best_xy[..., 1])
     best_index = np.where(has_best, best, -1).astype(np.float64).reshape(k, n)
 
     def out(a: Any) -> Any:
         return a[0] if single else a
 
+    pseudo_xy = np.empty((*shape_kn, 2))
+    pseudo_xy[..., 0], pseudo_xy[..., 1] = px, py
     return FleetScores(
-        m=out(np.broadcast_to(m, shape_kn)),
-        distance_m=out(np.broadcast_to(distance_now, shape_kn)),
+        m=out(m), distance_m=out(distance_now),
         Ta=out(now.Ta), Tr=out(now.Tr), Tv=out(now.Tv), Tsd=out(now.Tsd), S=out(now.S),
         threat=out(threat_now.S),
         T=out(np.broadcast_to(relative_T, shape_kn)),
         W=out(w_now), P=out(p_now), F=out(f_now), defense=out(defense_now),
-        pseudo_xy=out(np.stack([px, py], -1)),
+        pseudo_xy=out(pseudo_xy),
         best_xy=out(best_xy), best_P=out(best_p), best_F=out(best_f),
         best_index=out(best_index), W_lo=out(w_lo[..., 0]), W_hi=out(w_hi[..., 0]),
         candidate_xy=out(np.moveaxis(cand_planes, 0, -1)), candidate_W=out(w_c),
