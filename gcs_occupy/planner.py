@@ -211,6 +211,11 @@ class UavDecision:
     placeholder_P: float
 
 
+#: The per-UAV FleetScores values a UavDecision carries under the same names.
+_UAV_COLUMNS = ("distance_m", "m", "Ta", "Tr", "Tv", "Tsd", "S", "threat", "W", "P", "F",
+                "best_P", "best_F")
+
+
 @dataclass(frozen=True)
 class Decision:
     """One planning cycle's output."""
@@ -468,7 +473,7 @@ class Planner:
                  ) -> list[Setpoint]:
         """:meth:`_course` for many vehicles at once (the same numbers, one numpy pass)."""
         af = self.mission.airframe
-        speed = np.clip(speed_mps, af.v_min_mps, af.v_max_mps)
+        speed = np.minimum(np.maximum(speed_mps, af.v_min_mps), af.v_max_mps)  # np.clip
         lead = self.mission.planner.carrot_time_s * speed
         course = np.mod(course_rad, 2.0 * math.pi)
         lead_x = np.array([v.x_m for v in vs]) + lead * np.cos(course)
@@ -624,21 +629,18 @@ class Planner:
         setpoints = self._deconflict(live, setpoints, order, t_s, events)
         releases = self._releases(live, track, sc, t_s, events, li, tasks[li] == "occupy")
 
-        uavs = []
-        for i, v in enumerate(live):
-            placeholder = None
-            if run.ok[i]:
-                placeholder = _xy(target[:2] + run.hit_xy[i, 0] * h + run.hit_xy[i, 1] * left)
-            uavs.append(UavDecision(
-                sysid=v.sysid, role="leader" if i == li else "wingman", task=tasks[i],
-                distance_m=float(sc.distance_m[i]), m=float(sc.m[i]), Ta=float(sc.Ta[i]),
-                Tr=float(sc.Tr[i]), Tv=float(sc.Tv[i]), Tsd=float(sc.Tsd[i]), S=float(sc.S[i]),
-                threat=float(sc.threat[i]), W=float(sc.W[i]), P=float(sc.P[i]),
-                F=float(sc.F[i]), best_P=float(sc.best_P[i]), best_F=float(sc.best_F[i]),
-                pseudo_xy_m=_xy(sc.pseudo_xy[i]), best_xy_m=_xy(sc.best_xy[i]),
-                placeholder_xy_m=placeholder,
-                placeholder_P=float(run.hit_P[i]) if run.ok[i] else math.nan,
-            ))
+        # Per-UAV values as Python floats: one tolist per array, not a float() per value.
+        cols = {name: getattr(sc, name).tolist() for name in _UAV_COLUMNS}
+        pseudo, best_xy = sc.pseudo_xy.tolist(), sc.best_xy.tolist()
+        hit_w = (target[:2] + run.hit_xy[:, :1] * h + run.hit_xy[:, 1:] * left).tolist()
+        ok, hit_p = run.ok.tolist(), run.hit_P.tolist()
+        uavs = [UavDecision(
+            sysid=v.sysid, role="leader" if i == li else "wingman", task=tasks[i],
+            **{name: col[i] for name, col in cols.items()},
+            pseudo_xy_m=(pseudo[i][0], pseudo[i][1]), best_xy_m=(best_xy[i][0], best_xy[i][1]),
+            placeholder_xy_m=(hit_w[i][0], hit_w[i][1]) if ok[i] else None,
+            placeholder_P=hit_p[i] if ok[i] else math.nan,
+        ) for i, v in enumerate(live)]
         return Decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
                         tuple(setpoints), tuple(releases), tuple(events))
 
@@ -686,7 +688,8 @@ class Planner:
             with np.errstate(invalid="ignore"):  # NaN run-ins of the other UAVs
                 error = wrap_pi(track.theta_rad + run.heading - theta)
                 rate = run.fraction * u_max
-                step = np.clip(error, -rate * p.course_lead_s, rate * p.course_lead_s)
+                step = np.minimum(np.maximum(error, -rate * p.course_lead_s),
+                                  rate * p.course_lead_s)  # np.clip, cheaper here
                 turning = np.abs(error) > math.radians(15.0)
             course = np.where(occupy, theta + step, course)
             speed = np.where(occupy, np.where(turning, v_now, af.v_max_mps), speed)
@@ -743,7 +746,7 @@ class Planner:
             vx = vel_x[cols][None, None, :] - opt_x[rows][:, :, None]  # (r, O, c)
             vy = vel_y[cols][None, None, :] - opt_y[rows][:, :, None]
             dv2 = np.maximum(vx * vx + vy * vy, 1e-9)
-            t_min = np.clip(-(dx * vx + dy * vy) / dv2, 0.0, _SEP_HORIZON_S)
+            t_min = np.minimum(np.maximum(-(dx * vx + dy * vy) / dv2, 0.0), _SEP_HORIZON_S)
             return np.asarray(np.hypot(dx + vx * t_min, dy + vy * t_min))
 
         rank = np.empty(n, dtype=np.int_)
@@ -961,7 +964,7 @@ class Planner:
         # P of the hit point against this cycle's candidates (the same span as sc.P).
         lo, hi = sc.W_lo[sel], sc.W_hi[sel]
         span = np.where(hi > lo, hi - lo, 1.0)
-        p_hit = np.clip((w_hit - lo[rr]) / span[rr], 0.0, 1.0)
+        p_hit = np.minimum(np.maximum((w_hit - lo[rr]) / span[rr], 0.0), 1.0)  # np.clip
         f_hit = pr.eta1 * w_hit - pr.eta3 * theirs.S
 
         ok = p_hit >= pr.p_release
