@@ -570,7 +570,8 @@ class Planner:
         h = np.array([math.cos(track.theta_rad), math.sin(track.theta_rad)])
         left = np.array([-h[1], h[0]])
         rel = fleet[:, :2] - target[:2]
-        rel_t = np.stack([rel @ h, rel @ left], axis=-1)
+        rel_t = np.empty((n, 2))  # np.stack's result, without its overhead
+        rel_t[:, 0], rel_t[:, 1] = rel @ h, rel @ left
         psi0 = wrap_pi(fleet[:, 2] - track.theta_rad)
         if self._side is None:
             # The side of the target's track the fleet attacks from: where its centroid is.
@@ -954,7 +955,8 @@ class Planner:
 
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
-        att = np.stack([hx, hy, hpsi, np.full_like(hx, af.v_max_mps)], -1)
+        att = np.empty((hx.size, 4))
+        att[:, 0], att[:, 1], att[:, 2], att[:, 3] = hx, hy, hpsi, af.v_max_mps
         tgt = np.array([0.0, 0.0, 0.0, target_v_mps])
         ours, theirs = situation_pair(
             att, tgt, (pr.ours_missile_range_m, pr.ours_radar_range_m),
@@ -989,7 +991,7 @@ class Planner:
         out.ok[picked] = 1.0
         out.heading[picked] = heading[best[chosen]]
         out.fraction[picked] = _OPT_FRACTION[best[chosen]]
-        out.hit_xy[picked] = np.stack([hx[take_q], hy[take_q]], -1)
+        out.hit_xy[picked, 0], out.hit_xy[picked, 1] = hx[take_q], hy[take_q]
         out.hit_P[picked] = p_hit[take_q]
         return out
 

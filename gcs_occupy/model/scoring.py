@@ -341,7 +341,7 @@ def score_fleet(
     single = tgt_in.ndim == 1
     tgt = tgt_in.reshape(-1, 5)
     n, k = uav.shape[0], tgt.shape[0]
-    v_reach = uav[:, V] if v_max_mps is None else np.broadcast_to(as_float(v_max_mps), (n,))
+    v_reach = uav[:, V] if v_max_mps is None else np.full(n, as_float(v_max_mps))
     ours_w, enemy_w = params.situation_weights, params.enemy_situation_weights
     ours_r = (params.ours_missile_range_m, params.ours_radar_range_m)
     enemy_r = (params.enemy_missile_range_m, params.enemy_radar_range_m)
@@ -477,7 +477,7 @@ def score_fleet(
         m=out(m), distance_m=out(distance_now),
         Ta=out(now.Ta), Tr=out(now.Tr), Tv=out(now.Tv), Tsd=out(now.Tsd), S=out(now.S),
         threat=out(threat_now.S),
-        T=out(np.broadcast_to(relative_T, shape_kn)),
+        T=out(np.full(shape_kn, relative_T)),
         W=out(w_now), P=out(p_now), F=out(f_now), defense=out(defense_now),
         pseudo_xy=out(pseudo_xy),
         best_xy=out(best_xy), best_P=out(best_p), best_F=out(best_f),
