@@ -656,16 +656,18 @@ class Planner:
         target = np.array([track.x_m, track.y_m])
         h = np.array([math.cos(track.theta_rad), math.sin(track.theta_rad)])
         left = np.array([-h[1], h[0]])
-        task = np.array(tasks)
-        is_slot = task == "slot"
+        # Task masks from the list (comparing a numpy string array costs more).
+        is_slot, is_escape, occupy, egress = (np.array([t == name for t in tasks])
+                                              for name in ("slot", "escape", "occupy", "egress"))
 
         # VSG at the gate / pseudo point (track, escape) or at the slot (slot); one call.
         gate = self._gate(fleet[:, 3], track.v_mps, side)  # (2,) target frame
         gate_w = target + gate[0] * h + gate[1] * left
         far = np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))
         track_aim = np.where(far[:, None], gate_w[None, :], sc.pseudo_xy)
-        aim = np.where((task == "escape")[:, None], sc.pseudo_xy, track_aim)
-        point_vel = np.repeat((track.v_mps * h)[None, :], n, 0)
+        aim = np.where(is_escape[:, None], sc.pseudo_xy, track_aim)
+        point_vel = np.empty((n, 2))
+        point_vel[:] = track.v_mps * h
         slot_rows = np.flatnonzero(is_slot)
         if slot_rows.size:
             aim[slot_rows] = self._slots_xy([live[i] for i in slot_rows.tolist()], leader)
@@ -675,7 +677,7 @@ class Planner:
         u_vsg = self._vsg(fleet[:, :4], aim, point_vel)
         course = theta + u_vsg * p.course_lead_s
         cruise = np.array([self._cruise[v.sysid] for v in live])
-        speed = np.where(task == "escape", af.v_max_mps, cruise)
+        speed = np.where(is_escape, af.v_max_mps, cruise)
         if slot_rows.size:
             along = ((aim[:, 0] - fleet[:, 0]) * np.cos(theta)
                      + (aim[:, 1] - fleet[:, 1]) * np.sin(theta))
@@ -683,7 +685,6 @@ class Planner:
 
         # Run-ins: turn toward the option's heading at its rate, hold speed through the turn
         # (the prediction's turn radius), then top speed.
-        occupy = task == "occupy"
         if occupy.any():
             u_max = max_turn_rate(v_now, af.bank_max_rad)
             with np.errstate(invalid="ignore"):  # NaN run-ins of the other UAVs
@@ -697,7 +698,6 @@ class Planner:
             hit_w = target + run.hit_xy[:, :1] * h + run.hit_xy[:, 1:] * left
             aim = np.where(occupy[:, None], hit_w, aim)
 
-        egress = task == "egress"
         if egress.any():
             away = np.arctan2(fleet[:, 1] - track.y_m, fleet[:, 0] - track.x_m)
             course = np.where(egress, away, course)
