@@ -9,6 +9,7 @@ ADS-B, which is all that separates them.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -40,15 +41,28 @@ def geometry(folder: Path, name: str) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def mavlink_runs(tmp_path_factory: pytest.TempPathFactory,
+                 paper_lockstep_run: Run) -> dict[str, Run]:
+    """``occupy run`` lockstepped on every geometry; the paper's is the session's shared run.
+    The others fly side by side: each is a pure function of its mission and seed, and two at
+    a time use the machine better than one (the ground station and the fleet take turns)."""
+    base = tmp_path_factory.mktemp("agree")
+    names = [n for n in GEOMETRIES if n != "paper"]
+    with ThreadPoolExecutor(len(names)) as pool:
+        futures = {n: pool.submit(occupy_run, geometry(base, n), base / n, "--duration",
+                                  "300", speedup="max", timeout_s=300.0) for n in names}
+        runs = {n: f.result() for n, f in futures.items()}
+    return {"paper": paper_lockstep_run, **runs}
+
+
 @pytest.mark.parametrize("name", list(GEOMETRIES))
 def test_in_process_and_over_mavlink_agree(tmp_path: Path, name: str,
-                                           paper_lockstep_run: Run) -> None:
+                                           mavlink_runs: dict[str, Run]) -> None:
     path = geometry(tmp_path, name)
     mission = load_mission(path)
     inproc = run_engagement(mission)
-    # the paper's geometry is the session's shared run of the paper mission file
-    run = paper_lockstep_run if name == "paper" else occupy_run(
-        path, tmp_path / "run", "--duration", "300", speedup="max", timeout_s=240.0)
+    run = mavlink_runs[name]
     report = run.report
     assert report is not None and not run.timed_out, run.describe()
     assert report["lockstep"] is True

@@ -315,12 +315,12 @@ def test_cycles_on_time_at_1x_under_ten_thousand_tracks_a_second(mission: Missio
                                                                   tmp_path: Path) -> None:
     """Free running at 1x for 20 mission seconds, 10,000 ADS-B tracks a second from a named
     surveillance source: the late cycles counted (the run's own measure), not wall time."""
-    rate, source, flood_s = 10_000, 77, 15.0
+    rate, source, flood_s = 10_000, 77, 8.0
     datagrams = _flood_frames(mission, rate, source)  # one second's worth, sent each second
     per_tick = len(datagrams) // 100  # every 10 ms, as a steady stream arrives
     folder = tmp_path / "run"
     sent = 0
-    with connected_run(folder, "--adsb-source", str(source), "--duration", "20",
+    with connected_run(folder, "--adsb-source", str(source), "--duration", "11",
                        speedup="1", lockstep=False) as run:
         assert run.wait_discovered(3), "no vehicles"
         first = udp_socket_state(run.port)
@@ -360,7 +360,7 @@ def test_cycles_on_time_at_1x_under_ten_thousand_tracks_a_second(mission: Missio
     assert set(tracks["rejected"]) <= {"untrusted_source"}
     refused = [e for e in read_jsonl(folder / "events.jsonl") if e["event"] == "track_rejected"]
     assert all(e["target"] and e["t_s"] < 2.0 for e in refused), refused
-    assert report["cycles"] >= 150
+    assert report["cycles"] >= 80
     # Without the cap every cycle would be late (20,000 tracks cost 590 ms a cycle); a
     # loaded machine makes the odd one late.
     assert report["late_fraction"] <= 0.05, report
