@@ -7,6 +7,8 @@ Prints, measured in this one process (one core):
   fed to a fresh :class:`~gcs_occupy.planner.Planner`), and the ratio of the two, which says
   how much the runner and the scene add on top of planning whatever the machine's speed;
 * the scene alone (the same number of physics steps, no planner);
+* the planner's parts on that replay (CPU per cycle): scoring (``score_fleet``), the run-in
+  prediction, guidance, deconfliction and the rest of the cycle;
 * a cProfile of one run: the planner's share and the largest costs.
 
     .venv/bin/python tools/bench_engagement.py [MISSION] [--repeat 3] [--top 12]
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
+import math
 import pstats
 import sys
 import time
@@ -24,6 +27,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from gcs_occupy import engagement
+from gcs_occupy import planner as planner_module
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.planner import Decision, Planner, TrackState, VehicleState
 from sim_link.scene import Scene
@@ -59,6 +63,46 @@ def best(repeat: int, fn: Callable[[], object]) -> tuple[float, float]:
     return min(walls), min(cpus)
 
 
+PARTS = ("score_fleet", "_run_in", "_guidance", "_deconflict")
+
+
+def parts(mission: Mission, cycles: list[Cycle], repeat: int) -> dict[str, float]:
+    """CPU seconds per cycle of the planner's parts on the replay (best of ``repeat``), the
+    rest of the cycle as ``rest``: where a planning cycle goes."""
+    best: dict[str, float] = {}
+    names = vars(planner_module)  # the planner's own binding of score_fleet is timed
+    score_fleet = names["score_fleet"]
+    for _ in range(repeat):
+        spent = dict.fromkeys((*PARTS, "plan"), 0.0)
+
+        def timed(name: str, fn: Callable[..., object],
+                  spent: dict[str, float] = spent) -> Callable[..., object]:
+            def run(*a: object, **k: object) -> object:
+                t0 = time.process_time()
+                try:
+                    return fn(*a, **k)
+                finally:
+                    spent[name] += time.process_time() - t0
+            return run
+
+        class Timed(Planner):
+            pass
+
+        for name in (*PARTS[1:], "plan"):
+            setattr(Timed, name, timed(name, getattr(Planner, name)))
+        names["score_fleet"] = timed("score_fleet", score_fleet)
+        try:
+            planner = Timed(mission)
+            for vehicles, tracks, t_s in cycles:
+                planner.plan(vehicles, tracks, t_s)
+        finally:
+            names["score_fleet"] = score_fleet
+        spent["rest"] = spent.pop("plan") - sum(spent.values())
+        for name, value in spent.items():
+            best[name] = min(best.get(name, math.inf), value / len(cycles))
+    return best
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("mission", nargs="?", default=str(MISSION))
@@ -84,6 +128,7 @@ def main() -> int:
             scene.step()
 
     scene_s = best(args.repeat, scene_only)
+    part_s = parts(mission, cycles, args.repeat)
 
     prof = cProfile.Profile()
     prof.enable()
@@ -105,6 +150,8 @@ def main() -> int:
           f"{wall[1] / planner_only[1]:8.2f}")
     print(f"{'the scene alone':36}{scene_s[0]:8.3f}{scene_s[1]:8.3f}"
           f"   ({scene_s[1] / max(steps, 1) * 1e6:.1f} us cpu per step)")
+    print("planner's parts, us cpu per cycle: " + ", ".join(
+        f"{name.strip('_')} {value * 1e6:.0f}" for name, value in part_s.items()))
     print(f"planner's share of the profiled run: {plan_cum / total:.0%}")
     out = io.StringIO()
     pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(args.top)
