@@ -860,14 +860,20 @@ class Planner:
         # a table per UAV, so the sines and cosines (most of the cost) are taken over (s, R,
         # K) and once per option at the end of its turn instead of over (s, J, K): the same
         # numbers. Planes: the arc's x and y offsets, then cos and sin of the heading.
+        # Only the rows some option turns at (usually every option turns the same way).
+        rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
+        used = np.zeros(2 * _TURN_FRACTION.size, dtype=bool)
+        used[rate_row] = True
+        rows_used = np.flatnonzero(used)
+        if rows_used.size < used.size:
+            rate_row = np.cumsum(used)[rate_row] - 1  # into the rows kept
         w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
-                  * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)  # (s, R, 1)
+                  * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)[:, rows_used]  # (s, R, 1)
         table = _arc_planes(p0 + w_rate * t, p0, v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
         end = _arc_planes(p0 + w[..., None] * tau[..., None], p0,
                           v_mps[:, None, None] / w[..., None])  # (s, J, 4, 1)
         end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
         end[:, :, 3, 0] = sin_h
-        rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
         uav_rows = np.arange(s)[:, None]
         rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
         rel_y = rel_xy[:, 1, None, None]
