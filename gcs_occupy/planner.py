@@ -902,22 +902,28 @@ class Planner:
         in_zone = zone_row[uav_rows, rate_row] & turning
         hit = hit_row[uav_rows, rate_row] & turning
 
-        # After the turn the path is a straight line in the target frame, p(t) = c0 + u t:
-        # only the samples within (a margin of) the zone's radius can be in the zone or a
-        # hit, a few per option, so only those are judged (exactly as the full grid would).
+        # After the turn the path is a straight line in the target frame, p(t) = c0 + u t.
+        # What decides an option there: its first hit, and any zone sample before it. So
+        # only a line through (a margin of) the hit radius has samples that matter, from
+        # where it enters the zone's radius to where it leaves the hit radius (a sample of
+        # margin either side); those few are judged, exactly as the full grid would be.
         cos_o, sin_o = cos_h[None, :], sin_h[None, :]
         ux, uy = af.v_max_mps * cos_o - target_v_mps, af.v_max_mps * sin_o
         c0x = end[:, :, 0, 0] + rel_xy[:, 0, None] - af.v_max_mps * cos_o * tau
         c0y = end[:, :, 1, 0] + rel_xy[:, 1, None] - af.v_max_mps * sin_o * tau
         qa = ux * ux + uy * uy
         qb = c0x * ux + c0y * uy
-        reach = zone_m * 1.001 + 10.0
-        disc = qb * qb - qa * (c0x * c0x + c0y * c0y - reach * reach)
-        root = np.sqrt(np.maximum(disc, 0.0))
+        qc = c0x * c0x + c0y * c0y
+        zone_r, hit_r = zone_m * 1.001 + 10.0, hit_m * 1.001 + 10.0
+        disc_zone = qb * qb - qa * (qc - zone_r * zone_r)
+        disc_hit = qb * qb - qa * (qc - hit_r * hit_r)  # <= disc_zone
         k_turn = np.minimum(np.ceil(tau), float(_PREDICT_T.size))  # first sample past the turn
-        k_lo = np.maximum(k_turn, np.floor((-qb - root) / qa) - 1.0)
-        k_hi = np.minimum(float(_PREDICT_T.size - 1), np.ceil((-qb + root) / qa) + 1.0)
-        count = np.where(disc >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0), 0.0).astype(np.intp)
+        k_lo = np.maximum(k_turn, np.floor((-qb - np.sqrt(np.maximum(disc_zone, 0.0))) / qa)
+                          - 1.0)
+        k_hi = np.minimum(float(_PREDICT_T.size - 1),
+                          np.ceil((-qb + np.sqrt(np.maximum(disc_hit, 0.0))) / qa) + 1.0)
+        count = np.where(disc_hit >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0),
+                         0.0).astype(np.intp)
         n_post = int(count.sum())
         if n_post:
             # Flat indices: option o = (UAV, option) and sample k of each judged sample.
