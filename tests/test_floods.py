@@ -262,6 +262,7 @@ def test_a_thousand_udp_peers_on_the_udpin_port(paper_lockstep_run: Run,
     folder = tmp_path / "run"
     with connected_run(folder) as run:
         assert run.wait_discovered(3), "no vehicles"
+        first = udp_socket_state(run.port)
         peers = 0
         while peers < 1000 and run.alive():
             socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(50)]
@@ -274,6 +275,8 @@ def test_a_thousand_udp_peers_on_the_udpin_port(paper_lockstep_run: Run,
                 for sock in socks:
                     sock.close()
             time.sleep(0.01)
+        time.sleep(0.5)  # the last datagrams read before the count
+        last = udp_socket_state(run.port)
         code = run.wait(240)
     report = json.loads((folder / "report.json").read_text())
     ref = paper_lockstep_run.report
@@ -290,7 +293,11 @@ def test_a_thousand_udp_peers_on_the_udpin_port(paper_lockstep_run: Run,
     # (a closed socket's port may come back: at most 1,000 distinct peers, the fleet apart)
     forgotten = trust["peers_evicted"] + trust["peers_expired"]
     assert trust["parsers"] <= MAX_PEERS + 1
-    assert 900 <= forgotten <= 1000 - (trust["parsers"] - 1)
+    # every peer the kernel delivered is forgotten but the last MAX_PEERS (a loaded machine
+    # drops some datagrams: counted by the kernel; a reused port is the same peer again)
+    assert first is not None and last is not None
+    drops = last[1] - first[1]
+    assert 1000 - drops - MAX_PEERS - 10 <= forgotten <= 1000 - (trust["parsers"] - 1), drops
     assert trust["handler_errors"] == 0
 
 
