@@ -71,6 +71,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gcs_occupy import service
+from gcs_occupy.batch import toml_text
 from gcs_occupy.link.station import GroundStation
 from gcs_occupy.service import Engagement, RunOptions, run_mission
 from sim_link.testing import PAPER_MISSION, mission_document
@@ -80,38 +81,6 @@ _HARD_LIMIT_EXTRA_S = 90.0  # discovery, start-up and shutdown on top of the flo
 
 
 # -- a mission with N UAVs, as a TOML file ------------------------------------------------
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
-def _toml(doc: dict[str, Any]) -> str:
-    """The small subset of TOML mission files use: tables of scalars/arrays, [[arrays]]."""
-    lines: list[str] = []
-    for name, table in doc.items():
-        if isinstance(table, list) and table and all(isinstance(t, dict) for t in table):
-            for item in table:
-                lines.append(f"[[{name}]]")
-                lines += [f"{k} = {_toml_value(v)}" for k, v in item.items()]
-                lines.append("")
-        elif isinstance(table, dict):
-            lines.append(f"[{name}]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
-            lines.append("")
-        else:
-            raise TypeError(f"top-level {name!r} must be a table")
-    return "\n".join(lines)
-
-
 def fleet_mission_doc(n: int, spacing_m: float = 1500.0) -> dict[str, Any]:
     """The paper's mission with ``n`` UAVs: the leader ahead, wingmen in rows behind it.
 
@@ -507,7 +476,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{seconds:g} s per K=1 run, {factor_s:g} s per time-factor run")
     with tempfile.TemporaryDirectory(prefix="bench_loop_mission_") as tmp:
         big_path = Path(tmp) / f"bench_{args.vehicles}.toml"
-        big_path.write_text(_toml(fleet_mission_doc(args.vehicles)))
+        big_path.write_text(toml_text(fleet_mission_doc(args.vehicles)))
         paper = str(PAPER_MISSION)
         plan: list[tuple[str, str, int, float, float]] = [
             ("paper K=1", paper, 3, 1.0, seconds),
