@@ -637,6 +637,10 @@ LOCKSTEP_STALL_S = 30.0
 """Wall seconds without a step mark before a lockstepped run gives up on the fleet."""
 
 
+class Stopped(Exception):
+    """The run was told to stop (a signal) while it waited for the fleet."""
+
+
 class Lockstep:
     """Grants the bundled fleet one planning period at a time (gcs_occupy.protocol).
 
@@ -646,11 +650,13 @@ class Lockstep:
     """
 
     def __init__(self, station: GroundStation, clock: LockstepClock, period_s: float,
-                 alive: Callable[[], bool]) -> None:
+                 alive: Callable[[], bool], stopped: Callable[[], bool] = lambda: False
+                 ) -> None:
         self.station = station
         self.clock = clock
         self.period_s = period_s
         self.alive = alive
+        self.stopped = stopped
         self.steps = 0
 
     async def _marked(self, until_s: float, stall_s: float, regrant: bool) -> float:
@@ -662,6 +668,8 @@ class Lockstep:
             try:
                 await asyncio.wait_for(station.marked.wait(), LOCKSTEP_BEACON_S)
             except TimeoutError:
+                if self.stopped():  # Ctrl-C reaches the fleet too: that is no error
+                    raise Stopped from None
                 if not self.alive():
                     raise RunError("the bundled fleet exited") from None
                 if time.monotonic() - last_progress > stall_s:
@@ -860,7 +868,7 @@ async def run_mission(options: RunOptions,
         driver: Lockstep | None = None
         if isinstance(clock, LockstepClock):
             driver = Lockstep(run.backend, clock, period,
-                              fleet.alive if fleet is not None else lambda: True)
+                              fleet.alive if fleet is not None else lambda: True, stop.is_set)
             await driver.start(options.discovery_timeout_s)
             found = await driver.discover(len(mission.uavs), options.discovery_timeout_s)
         else:
@@ -902,6 +910,8 @@ async def run_mission(options: RunOptions,
             # A plain sleep (the loop re-checks ``stop`` each cycle): wait_for(stop.wait())
             # would create and cancel a task every cycle.
             await asyncio.sleep(max(next_t - clock.now(), 0.0) / clock.speedup)
+    except Stopped:
+        pass  # the outcome stays "interrupted"
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):

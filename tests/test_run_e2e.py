@@ -522,6 +522,26 @@ def test_sigterm_leaves_a_readable_interrupted_run_folder(
         os.killpg(proc.pid, 0)
 
 
+def test_ctrl_c_reaches_the_run_and_its_fleet_and_ends_interrupted(
+        running_occupy: tuple[subprocess.Popen[str], Path]) -> None:
+    # A terminal's Ctrl-C signals the whole foreground group: the lockstepped fleet goes at
+    # once, and the run must end "interrupted" (exit 130), not report a lost fleet.
+    proc, out = running_occupy
+    cycles = out / "cycles.jsonl"
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and proc.poll() is None and not (
+            cycles.exists() and cycles.stat().st_size > 0):
+        time.sleep(0.2)
+    assert proc.poll() is None, "occupy run ended before the signal"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, (proc.returncode, stderr)
+    assert "Traceback" not in stderr and "fleet exited" not in stderr, stderr
+    assert stderr.strip().splitlines()[-1].startswith("occupy: interrupted"), stderr
+    run = load_run(Run([], out, proc.returncode, "", stderr, 0.0))
+    assert run.report is not None and run.report["outcome"] == "interrupted", run.describe()
+
+
 def test_a_vehicle_that_leaves_offboard_is_taken_back(tmp_path: Path) -> None:
     # A 2 s link cut is longer than PX4's COM_OF_LOSS_T (1 s): UAV 1 leaves OFFBOARD for
     # Return (COM_OBL_RC_ACT as shipped, no RC).
