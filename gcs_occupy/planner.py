@@ -835,7 +835,11 @@ class Planner:
         rel_xy (n, 2) target frame, psi0 (n,) headings relative to the target's, ``need`` (n,)
         bool: which UAVs to evaluate (the others come back not ok). The target is assumed
         to keep its course and speed over the horizon (as the candidates do). Closed form,
-        vectorised over (UAVs, J options, K samples); no loop over options.
+        vectorised, no loop over options: each option (J of them) is sampled every
+        _PREDICT_DT_S over the horizon (K samples); its first hit and its first sample in
+        the enemy's zone decide it. The turning samples are judged once per turn rate (they
+        do not depend on the option otherwise), the straight run-in only where it passes
+        within reach of the target; the same decisions as judging all (UAV, J, K) samples.
         """
         n = rel_xy.shape[0]
         out = _RunIn(ok=np.zeros(n), heading=np.full(n, np.nan), fraction=np.ones(n),
@@ -896,11 +900,17 @@ class Planner:
 
         # While turning (t < tau) a sample depends on the option only through its rate row
         # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
+        n_k = _PREDICT_T.size
         zone_row, hit_row = judge(table[:, :, 0] + rel_x, table[:, :, 1] + rel_y,
                                   table[:, :, 2], table[:, :, 3])
-        turning = t < tau[..., None]  # (s, J, K)
-        in_zone = zone_row[uav_rows, rate_row] & turning
-        hit = hit_row[uav_rows, rate_row] & turning
+        # The first hit and zone sample of each option while it turns (k < ceil(tau)): its
+        # row's first, if that comes before the turn ends (n_k: none).
+        k_turn = np.minimum(np.ceil(tau), float(n_k))  # (s, J): first sample past the turn
+        firsts = []
+        for flags in (hit_row, zone_row):
+            row_first = np.where(flags.any(-1), flags.argmax(-1), n_k)[uav_rows, rate_row]
+            firsts.append(np.where(row_first < k_turn, row_first, n_k).ravel())
+        first_hit, first_zone = firsts
 
         # After the turn the path is a straight line in the target frame, p(t) = c0 + u t.
         # What decides an option there: its first hit, and any zone sample before it. So
@@ -917,10 +927,9 @@ class Planner:
         zone_r, hit_r = zone_m * 1.001 + 10.0, hit_m * 1.001 + 10.0
         disc_zone = qb * qb - qa * (qc - zone_r * zone_r)
         disc_hit = qb * qb - qa * (qc - hit_r * hit_r)  # <= disc_zone
-        k_turn = np.minimum(np.ceil(tau), float(_PREDICT_T.size))  # first sample past the turn
         k_lo = np.maximum(k_turn, np.floor((-qb - np.sqrt(np.maximum(disc_zone, 0.0))) / qa)
                           - 1.0)
-        k_hi = np.minimum(float(_PREDICT_T.size - 1),
+        k_hi = np.minimum(float(n_k - 1),
                           np.ceil((-qb + np.sqrt(np.maximum(disc_hit, 0.0))) / qa) + 1.0)
         count = np.where(disc_hit >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0),
                          0.0).astype(np.intp)
@@ -931,7 +940,7 @@ class Planner:
             o = np.repeat(np.arange(per.size), per)
             k = np.repeat(k_lo.ravel().astype(np.intp) - (np.cumsum(per) - per), per)
             k += np.arange(n_post)
-            n_opt, n_k = count.shape[1], _PREDICT_T.size
+            n_opt = count.shape[1]
             us = o // n_opt
             cos_p, sin_p = np.take(cos_h, o - us * n_opt), np.take(sin_h, o - us * n_opt)
             straight_p = af.v_max_mps * np.maximum(np.take(_PREDICT_T, k) - np.take(tau, o),
@@ -940,15 +949,20 @@ class Planner:
                 np.take(end[:, :, 0, 0], o) + straight_p * cos_p + np.take(rel_x, us * n_k + k),
                 np.take(end[:, :, 1, 0], o) + straight_p * sin_p + np.take(rel_xy[:, 1], us),
                 cos_p, sin_p)
-            np.put(in_zone, o * n_k + k, zone_p)
-            np.put(hit, o * n_k + k, hit_p)
+            # The first hit and zone sample of each option after the turn: the first of its
+            # judged samples (in option, then sample order) that is one; those of the turn
+            # came earlier.
+            for flags, first_of in ((hit_p, first_hit), (zone_p, first_zone)):
+                fo, fk = o[flags], k[flags]
+                lead = np.ones(fo.size, dtype=bool)
+                lead[1:] = fo[1:] != fo[:-1]
+                fo, fk = fo[lead], fk[lead]
+                first_of[fo] = np.minimum(first_of[fo], fk)
 
-        has_hit = hit.any(-1)
-        first = np.where(has_hit, hit.argmax(-1), hit.shape[-1] - 1)  # (s, J)
+        has_hit = (first_hit < n_k).reshape(s, -1)
+        first = np.where(has_hit, first_hit.reshape(s, -1), n_k - 1)  # (s, J)
         # Exposure before the first hit: the first in-zone sample must come later (or never).
-        zone_any = in_zone.any(-1)
-        first_zone = np.where(zone_any, in_zone.argmax(-1), hit.shape[-1])
-        exposed = first_zone <= first
+        exposed = first_zone.reshape(s, -1) <= first
         # Only the options with a clear hit are scored (the rest are never chosen): the
         # indices below run on those alone, one row each.
         rr, jj = np.nonzero(has_hit & ~exposed)
