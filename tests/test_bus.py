@@ -227,15 +227,24 @@ def test_the_engagement_is_the_run_control(tmp_path: Any) -> None:
     assert control.set_weights({"eta1": -0.5}, "mqtt") == (
         "set_weights: eta1 must be a finite number >= 0, got -0.5")
     assert control.set_weights({"gamma": 1.0}, "mqtt") is not None
+    # weights that would switch off the release gate (P = 1 everywhere) or the objective
+    assert control.set_weights({"b1": 0.0, "b2": 0.0}, "mqtt") == (
+        "set_weights: b1 and b2 cannot both be 0 (P would be 1 everywhere and every release "
+        "allowed)")
+    assert control.set_weights({"b1": 0.0}, "mqtt") is None  # b2 still weighs S
+    assert control.set_weights({"b2": 0.0}, "mqtt") is not None  # now both would be 0
+    assert control.set_weights({"b1": before.b1}, "mqtt") is None
+    assert control.set_weights({"eta1": 0.0, "eta2": 0.0, "eta3": 0.0}, "mqtt") is not None
+    assert control.set_weights({"b2": before.b2}, "mqtt") is None
     assert run.planner.params == before
     assert control.set_weights({"eta1": 0.7}, "mqtt") is None
     assert run.planner.params.eta1 == 0.7
     control.pause("mqtt")
     control.bus_state("reconnecting", "broker gone")
     assert run.snapshot.bus_state == "reconnecting"
-    assert run.snapshot.event_count == 3
+    assert run.snapshot.event_count == 6
     assert [{k: e[k] for k in e if k != "t_s"} for e in run.snapshot.events] == [
-        {"event": "operator_command", "command": "set_weights", "source": "mqtt"},
+        *[{"event": "operator_command", "command": "set_weights", "source": "mqtt"}] * 4,
         {"event": "operator_command", "command": "pause", "source": "mqtt"},
         {"event": "bus", "state": "reconnecting", "detail": "broker gone"}]
     recorder.finish({}, "")
