@@ -63,7 +63,6 @@ from .tracks import (
 
 log = logging.getLogger(__name__)
 
-OUTCOMES = ("target_destroyed", "timeout", "aborted", "fleet_lost", "interrupted")
 _DISCOVERY_TIMEOUT_S = 30.0
 
 
