@@ -203,8 +203,7 @@ class Engagement:
         cause = LOSS_BY_JUDGEMENT.get(kind)
         if cause is not None:
             self._shot_down[sysid] = t_s
-            self._silent_since[sysid] = t_s
-            self._record_loss(sysid, cause)
+            self._record_loss(sysid, cause, t_s)
 
     def _judge_release(self, sysid: int, hit: bool) -> None:
         for entry in reversed(self.releases):
@@ -213,11 +212,13 @@ class Engagement:
                 self.event({"event": "release_judged", "sysid": sysid, "hit": hit})
                 return
 
-    def _record_loss(self, sysid: int, cause: LossCause) -> None:
+    def _record_loss(self, sysid: int, cause: LossCause, t_s: float | None = None) -> None:
+        """``t_s``: when it was lost (default: since it fell silent, else now)."""
         if sysid in self._lost or sysid not in self.missiles:
             return
         self._lost.add(sysid)
-        since = self._silent_since.pop(sysid, self.clock.now())
+        silent = self._silent_since.pop(sysid, self.clock.now())
+        since = silent if t_s is None else t_s
         self.losses.append({"sysid": sysid, "t_s": round(since, 2), "cause": cause.value})
         self.score.loss(sysid, since, cause)
 
