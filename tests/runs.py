@@ -5,7 +5,8 @@
   run cannot leave its fleet (or mavsdk_server) behind.
 - :func:`occupy_run`: the same, run to its end with a timeout; returns a :class:`Run` with
   the exit code, output and the parsed run folder.
-- :func:`mission_with_faults`: the paper's mission file with ``[[fault]]`` tables appended.
+- :func:`mission_variant`: the paper's mission file with text swapped and ``[[fault]]`` tables
+  appended (:func:`mission_with_faults`: faults only).
 - :func:`tlog_messages`: the messages of a ``.tlog`` read back with pymavlink.
 """
 
@@ -26,8 +27,8 @@ from pymavlink import mavutil
 
 from sim_link.testing import kill_group
 
-__all__ = ["PAPER_MISSION", "Run", "kill_group", "load_run", "mission_with_faults",
-           "occupy_process", "occupy_run", "read_jsonl", "tlog_messages"]
+__all__ = ["PAPER_MISSION", "Run", "kill_group", "load_run", "mission_variant",
+           "mission_with_faults", "occupy_process", "occupy_run", "read_jsonl", "tlog_messages"]
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_MISSION = REPO / "missions" / "paper_6_3.toml"
@@ -128,10 +129,16 @@ def load_run(run: Run) -> Run:
     return run
 
 
-def mission_with_faults(path: Path, faults: Sequence[dict[str, Any]],
-                        base: Path = PAPER_MISSION) -> Path:
-    """Write ``base`` with ``[[fault]]`` tables appended to ``path``; returns ``path``."""
-    lines = [base.read_text().rstrip(), ""]
+def mission_variant(path: Path, replace: Sequence[tuple[str, str]] = (),
+                    faults: Sequence[dict[str, Any]] = (), base: Path = PAPER_MISSION) -> Path:
+    """Write ``base`` to ``path`` with each ``(old, new)`` of ``replace`` swapped (``old``
+    must occur exactly once, so an edit of the base mission cannot pass unnoticed) and
+    ``[[fault]]`` tables appended; returns ``path``."""
+    text = base.read_text()
+    for old, new in replace:
+        assert text.count(old) == 1, f"{base.name}: {old!r} occurs {text.count(old)} times"
+        text = text.replace(old, new)
+    lines = [text.rstrip(), ""]
     for fault in faults:
         lines.append("[[fault]]")
         for key, value in fault.items():
@@ -141,9 +148,15 @@ def mission_with_faults(path: Path, faults: Sequence[dict[str, Any]],
     return path
 
 
+def mission_with_faults(path: Path, faults: Sequence[dict[str, Any]],
+                        base: Path = PAPER_MISSION) -> Path:
+    """Write ``base`` with ``[[fault]]`` tables appended to ``path``; returns ``path``."""
+    return mission_variant(path, faults=faults, base=base)
+
+
 def tlog_messages(path: Path, types: Sequence[str] | None = None) -> list[Any]:
     conn = mavutil.mavlink_connection(str(path))
-    out = []
+    out: list[Any] = []
     try:
         while True:
             msg = conn.recv_match(type=list(types) if types else None)
@@ -165,11 +178,8 @@ FREE_RUNS = {
 
 def near_mission(folder: Path) -> Path:
     """The paper's mission with the target starting at (30, 30) km: a shorter engagement."""
-    text = PAPER_MISSION.read_text()
-    assert text.count("position_km = [50, 50]") == 1
-    path = folder / "paper_near.toml"
-    path.write_text(text.replace("position_km = [50, 50]", "position_km = [30, 30]"))
-    return path
+    return mission_variant(folder / "paper_near.toml",
+                           [("position_km = [50, 50]", "position_km = [30, 30]")])
 
 
 def start_free_runs(folder: Path, pool: Any) -> dict[str, Any]:

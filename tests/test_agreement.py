@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from runs import PAPER_MISSION, Run, occupy_run
+from runs import Run, mission_variant, occupy_run
 
 from gcs_occupy.engagement import run_engagement
 from gcs_occupy.mission import load_mission
@@ -32,13 +32,7 @@ GEOMETRIES = {
 
 
 def geometry(folder: Path, name: str) -> Path:
-    text = PAPER_MISSION.read_text()
-    for old, new in GEOMETRIES[name]:
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    path = folder / f"agree_{name}.toml"
-    path.write_text(text)
-    return path
+    return mission_variant(folder / f"agree_{name}.toml", GEOMETRIES[name])
 
 
 @pytest.fixture(scope="module")
