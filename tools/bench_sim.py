@@ -1,37 +1,61 @@
-"""Benchmark the bundled SITL fleet (figures, not a test).
+"""Benchmark the bundled SITL fleet against a plain pymavlink loop, both in this run (figures).
 
-1. Fleet scale: N vehicles at 50 Hz physics and 10 Hz position telemetry in real time
-   (speedup 1), each on its own UDP port with a sink process listening on all ports (or
-   ``--shared``: one port). Reports the fleet process's CPU (user+sys) as % of one core,
-   CPU per vehicle, messages/s and whether it kept real time.
-2. Speed: the paper's 3-vehicle mission with nothing listening, as fast as possible:
-   mission time / wall time.
+1. Fleet vs anchor (issue #9 item 4, goal <= 0.3x): N vehicles (default 254) at 50 Hz physics
+   with full telemetry (every default stream) in real time, a sink process listening on the
+   fleet's ports (one UDP port per vehicle, or ``--shared``: one port; ``--both``: each
+   arrangement in turn). The fleet's CPU (this process, user + system, % of one core) over a
+   window, then the anchor's over a window as long: a plain pymavlink loop, one
+   ``mavutil.mavlink_connection("udpout:...")`` per vehicle to the same ports, ticking at the
+   physics rate and sending, per vehicle, the same message types at the same rates as the
+   fleet did in its window (counted from what the fleet said; fields as the fleet last
+   filled them, ``time_boot_ms`` advanced), by ``conn.mav.send(MAVLink_<name>_message(...))``:
+   pymavlink's own encode and one ``sendto`` per message. Printed: each side's CPU and
+   messages per second, the ratio fleet / anchor, the load average before each window. The
+   anchor does no physics, so the ratio charges the fleet for everything it does.
+2. Speed (``--speed``): the paper's 3-vehicle mission with nothing listening, as fast as
+   possible: mission time / wall time.
 
-    .venv/bin/python tools/bench_sim.py [--sizes 10,50,100,254] [--seconds 8] [--shared]
+    .venv/bin/python tools/bench_sim.py [--vehicles 254] [--seconds 8] [--shared|--both]
+        [--repeat 1] [--speed] [--profile]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import cProfile
+import io
 import math
 import multiprocessing as mp
 import os
+import pstats
 import resource
 import selectors
 import socket
+import statistics
 import sys
 import time
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
 from sim_link.fleet import run_fleet
 from sim_link.testing import PAPER_MISSION, free_udp_ports, mission_variant
+from sim_link.transport import message_class
+
+PHYSICS_HZ = 50.0
+TELEMETRY_HZ = 10.0
+WARM_UP_S = 1.5
 
 
-def _fleet_mission(n: int) -> Any:
+def fleet_mission(n: int) -> Any:
+    """The paper's mission with ``n`` wingmen-like UAVs 2 km apart, 50 Hz physics."""
     def edit(doc: dict[str, Any]) -> None:
         proto = doc["uav"][1]
         uavs = []
@@ -41,22 +65,21 @@ def _fleet_mission(n: int) -> Any:
                      position_km=[(k % 16) * 2.0, (k // 16) * 2.0], formation_offset_m=[0, 0])
             uavs.append(u)
         doc["uav"] = uavs
-        doc.setdefault("sim", {}).update(physics_rate_hz=50, telemetry_rate_hz=10)
+        doc.setdefault("sim", {}).update(physics_rate_hz=PHYSICS_HZ,
+                                         telemetry_rate_hz=TELEMETRY_HZ)
     return mission_variant(PAPER_MISSION, edit)
 
 
 def _sink(ports: list[int], ready: Any, stop: Any, result: Any) -> None:
     sel = selectors.DefaultSelector()
-    socks = []
     for p in ports:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         s.bind(("127.0.0.1", p))
         s.setblocking(False)
         sel.register(s, selectors.EVENT_READ)
-        socks.append(s)
     ready.set()
-    datagrams = nbytes = frames = 0
+    datagrams = nbytes = 0
     while not stop.is_set():
         for key, _ in sel.select(0.1):
             sock = key.fileobj
@@ -67,55 +90,199 @@ def _sink(ports: list[int], ready: Any, stop: Any, result: Any) -> None:
                     break
                 datagrams += 1
                 nbytes += len(data)
-                frames += data.count(b"\xfd")  # upper bound on MAVLink 2 frames
-    result.put((datagrams, nbytes, frames))
+    result.put((datagrams, nbytes))
 
 
-def _cpu() -> float:
+class Sink:
+    """A process reading every datagram sent to ``ports`` (so no sender sees refusals)."""
+
+    def __init__(self, ports: list[int]) -> None:
+        self.ready, self.stop_ev, self.result = mp.Event(), mp.Event(), mp.Queue()
+        self.proc = mp.Process(target=_sink, args=(ports, self.ready, self.stop_ev,
+                                                   self.result), daemon=True)
+
+    def __enter__(self) -> Sink:
+        self.proc.start()
+        self.ready.wait(10)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_ev.set()
+        self.proc.join(5)
+        if self.proc.is_alive():
+            self.proc.kill()
+
+
+def _cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 
 
-async def _scale(n: int, seconds: float, shared: bool) -> dict[str, Any]:
-    mission = _fleet_mission(n)
-    ports = free_udp_ports(1 if shared else n)
-    ready, stop, result = mp.Event(), mp.Event(), mp.Queue()
-    sink = mp.Process(target=_sink, args=(ports, ready, stop, result), daemon=True)
-    sink.start()
-    ready.wait(10)
-    try:
-        async with run_fleet(mission, link="shared" if shared else "udp", ports=ports,
-                             speedup=1.0) as fleet:
-            await asyncio.sleep(1.0)  # warm up
-            links0 = sum(ln.counters["tx_msgs"] for ln in fleet.links)
-            t0, wall0, cpu0 = fleet.world.t_s, time.monotonic(), _cpu()
-            await asyncio.sleep(seconds)
-            cpu = _cpu() - cpu0
-            wall = time.monotonic() - wall0
-            sim = fleet.world.t_s - t0
-            msgs = sum(ln.counters["tx_msgs"] for ln in fleet.links) - links0
-            overruns = fleet.overruns
-    finally:
-        stop.set()
-        sink.join(5)
-        got = result.get(timeout=5) if not result.empty() else (0, 0, 0)
-        if sink.is_alive():
-            sink.kill()
-    return {
-        "vehicles": n, "cpu_pct": 100.0 * cpu / wall, "cpu_per_vehicle_pct": 100.0 * cpu / wall / n,
-        "msgs_per_s": msgs / wall, "msgs_per_s_per_vehicle": msgs / wall / n,
-        "realtime_factor": sim / wall, "overruns": overruns, "sink_datagrams": got[0],
-        "us_per_msg": 1e6 * cpu / max(msgs, 1),
-    }
+@dataclass
+class Window:
+    label: str
+    cpu_s: float
+    wall_s: float
+    msgs: int
+    sendtos: int
+    load: float
+    realtime: float = 1.0
+
+    @property
+    def cpu_pct(self) -> float:
+        return 100.0 * self.cpu_s / self.wall_s
+
+    @property
+    def msgs_per_s(self) -> float:
+        return self.msgs / self.wall_s
+
+
+@dataclass
+class Captured:
+    """What the fleet said in its window: counts and the last fields per (vehicle, name)."""
+
+    counts: Counter[str]
+    senders: dict[str, set[int]]
+    fields: dict[tuple[int, str], dict[str, Any]]
+    window_s: float = 0.0
+
+
+async def fleet_window(n: int, seconds: float, shared: bool, ports: list[int],
+                       prof: cProfile.Profile | None = None) -> tuple[Window, Captured]:
+    mission = fleet_mission(n)
+    cap = Captured(Counter(), {}, {})
+    async with run_fleet(mission, link="shared" if shared else "udp", ports=ports,
+                         speedup=1.0) as fleet:
+        w = fleet.world
+        await asyncio.sleep(WARM_UP_S)
+        drain = w.drain
+        counting = True
+
+        def counted_drain() -> list[Any]:
+            out = drain()
+            if counting:
+                for i, name, fields in out:
+                    cap.counts[name] += 1
+                    cap.senders.setdefault(name, set()).add(i)
+                    cap.fields[(i, name)] = fields
+            return out
+
+        # Counting costs the fleet nothing it would not pay: measured separately below.
+        w.drain = counted_drain  # type: ignore[method-assign]
+        load = os.getloadavg()[0]
+        links0 = sum(ln.counters["tx_msgs"] for ln in fleet.links)
+        dgrams0 = sum(ln.counters["tx_datagrams"] for ln in fleet.links)
+        t0, wall0 = w.t_s, time.monotonic()
+        if prof is not None:
+            prof.enable()
+        cpu0 = _cpu_s()
+        await asyncio.sleep(seconds)
+        cpu = _cpu_s() - cpu0
+        if prof is not None:
+            prof.disable()
+        wall = time.monotonic() - wall0
+        counting = False
+        sim = w.t_s - t0
+        msgs = sum(ln.counters["tx_msgs"] for ln in fleet.links) - links0
+        dgrams = sum(ln.counters["tx_datagrams"] for ln in fleet.links) - dgrams0
+    # The counting wrapper's own cost, to take out of the fleet's figure.
+    sample = list(cap.fields.items())[:2000]
+    c0 = time.process_time()
+    scratch: Counter[str] = Counter()
+    senders: dict[str, set[int]] = {}
+    keep: dict[tuple[int, str], dict[str, Any]] = {}
+    for (i, name), fields in sample:
+        scratch[name] += 1
+        senders.setdefault(name, set()).add(i)
+        keep[(i, name)] = fields
+    per_msg_s = (time.process_time() - c0) / max(1, len(sample))
+    cap.window_s = wall
+    said = sum(cap.counts.values())
+    if abs(said - msgs) > 0.02 * msgs:
+        print(f"  (the fleet said {said} messages in its window, its links sent {msgs})")
+    return Window("fleet", max(0.0, cpu - per_msg_s * sum(cap.counts.values())), wall, msgs,
+                  dgrams, load, sim / wall), cap
+
+
+def anchor_window(cap: Captured, sysids: list[int], seconds: float, ports: list[int]) -> Window:
+    """A plain pymavlink loop sending what the fleet sent (types, rates, fields)."""
+    conns = [mavutil.mavlink_connection(f"udpout:127.0.0.1:{ports[k % len(ports)]}",
+                                        source_system=sid, source_component=1)
+             for k, sid in enumerate(sysids)]
+    dt = 1.0 / PHYSICS_HZ
+    # Per message type: how many of it each sender sent per tick, on average.
+    plan = []
+    for name, count in sorted(cap.counts.items()):
+        who = sorted(cap.senders[name])
+        per_tick = count / len(who) / (cap.window_s * PHYSICS_HZ)
+        plan.append([name, message_class(name), who, per_tick, 0])
+    fields = {key: dict(f) for key, f in cap.fields.items()}
+    load = os.getloadavg()[0]
+    sent = tick = 0
+    wall0 = time.monotonic()
+    cpu0 = _cpu_s()
+    while (elapsed := time.monotonic() - wall0) < seconds:
+        # every tick due by now (a late one is caught up, as the fleet catches up)
+        while tick <= elapsed / dt:
+            boot_ms = int(tick * dt * 1000.0)
+            for row in plan:
+                name, cls, who, per_tick, done = row
+                for _ in range(int(per_tick * tick + 1.0) - done):  # phase 0, as the fleet
+                    for i in who:
+                        f = fields[(i, name)]
+                        if "time_boot_ms" in f:
+                            f["time_boot_ms"] = boot_ms
+                        conns[i].mav.send(cls(**f))
+                        sent += 1
+                    done += 1
+                row[4] = done
+            tick += 1
+        delay = wall0 + tick * dt - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    expected = sum(len(row[2]) * row[3] for row in plan) * tick
+    cpu = _cpu_s() - cpu0
+    wall = time.monotonic() - wall0
+    for c in conns:
+        c.close()
+    assert abs(sent - expected) <= 2 * len(sysids) * len(plan), (sent, expected)
+    return Window("pymavlink", cpu, wall, sent, sent, load)
+
+
+def compare(n: int, seconds: float, shared: bool, repeat: int, profile: bool) -> None:
+    arrangement = "one shared UDP port" if shared else "one UDP port per vehicle"
+    print(f"\n{n} vehicles, {arrangement}; {seconds:g} s windows, {repeat} round(s)")
+    print(f"{'side':<11}{'load':>6}{'cpu %':>8}{'msg/s':>9}{'sendto/s':>10}{'us/msg':>8}"
+          f"{'rt x':>6}")
+    ratios = []
+    prof = cProfile.Profile() if profile else None
+    for _ in range(repeat):
+        ports = free_udp_ports(1 if shared else n)
+        with Sink(ports):
+            fleet, cap = asyncio.run(fleet_window(n, seconds, shared, ports, prof))
+            anchor = anchor_window(cap, list(range(1, n + 1)), seconds, ports)
+        for win in (fleet, anchor):
+            print(f"{win.label:<11}{win.load:>6.2f}{win.cpu_pct:>8.1f}{win.msgs_per_s:>9.0f}"
+                  f"{win.sendtos / win.wall_s:>10.0f}{1e6 * win.cpu_s / max(1, win.msgs):>8.2f}"
+                  f"{win.realtime:>6.2f}")
+        ratios.append(fleet.cpu_pct / anchor.cpu_pct)
+        print(f"  ratio fleet / pymavlink = {ratios[-1]:.3f} (fleet {fleet.cpu_pct:.1f} % vs "
+              f"anchor {anchor.cpu_pct:.1f} % of a core, same run; goal <= 0.3)")
+    if repeat > 1:
+        print(f"  median ratio {statistics.median(ratios):.3f} of {repeat}")
+    if prof is not None:
+        out = io.StringIO()
+        pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(25)
+        print(out.getvalue())
 
 
 async def _speed(seconds: float) -> dict[str, Any]:
     ports = free_udp_ports(3)  # nothing listens on these
     async with run_fleet(PAPER_MISSION, ports=ports, speedup=math.inf) as fleet:
-        wall0, cpu0 = time.monotonic(), _cpu()
+        wall0, cpu0 = time.monotonic(), _cpu_s()
         await fleet.run_until(lambda: fleet.world.t_s >= 600.0, seconds, poll_s=0.05)
         wall = time.monotonic() - wall0
-        cpu = _cpu() - cpu0
+        cpu = _cpu_s() - cpu0
         sim = fleet.world.t_s
         msgs = sum(ln.counters["tx_msgs"] for ln in fleet.links)
     return {"mission_s": sim, "wall_s": wall, "factor": sim / wall, "cpu_pct": 100 * cpu / wall,
@@ -124,26 +291,29 @@ async def _speed(seconds: float) -> dict[str, Any]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", default="10,50,100,200,254")
+    ap.add_argument("--vehicles", type=int, default=254)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--shared", action="store_true", help="all vehicles on one UDP port")
-    ap.add_argument("--skip-scale", action="store_true")
+    ap.add_argument("--both", action="store_true", help="per-vehicle ports, then shared")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--speed", action="store_true", help="also the as-fast-as-possible run")
+    ap.add_argument("--profile", action="store_true", help="cProfile the fleet's windows")
     args = ap.parse_args()
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cpus; physics 50 Hz, "
-          f"GLOBAL_POSITION_INT/ATTITUDE 10 Hz + the other streams per vehicle; "
-          f"{'shared port' if args.shared else 'one UDP port per vehicle'}")
-    if not args.skip_scale:
-        print(f"{'vehicles':>8} {'cpu %':>7} {'cpu %/veh':>9} {'msg/s':>8} {'msg/s/veh':>9} "
-              f"{'us/msg':>7} {'rt factor':>9} {'overruns':>8}")
-        for n in [int(s) for s in args.sizes.split(",")]:
-            r = asyncio.run(_scale(n, args.seconds, args.shared))
-            print(f"{r['vehicles']:>8} {r['cpu_pct']:>7.1f} {r['cpu_per_vehicle_pct']:>9.3f} "
-                  f"{r['msgs_per_s']:>8.0f} {r['msgs_per_s_per_vehicle']:>9.1f} "
-                  f"{r['us_per_msg']:>7.1f} {r['realtime_factor']:>9.3f} {r['overruns']:>8}")
-    r = asyncio.run(_speed(20.0))
-    print(f"paper mission (3 vehicles, nothing listening), as fast as possible: "
-          f"{r['mission_s']:.0f} mission s in {r['wall_s']:.2f} wall s = {r['factor']:.0f}x "
-          f"(cpu {r['cpu_pct']:.0f} %, {r['msgs']} messages sent)")
+    if not 1 <= args.vehicles <= 254:
+        ap.error("--vehicles must be 1..254")
+    load = os.getloadavg()
+    print(f"bench_sim: python {sys.version.split()[0]}, {os.cpu_count()} cpus, load average "
+          f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; physics {PHYSICS_HZ:g} Hz, telemetry "
+          f"{TELEMETRY_HZ:g} Hz + every default stream")
+    for shared in ((False, True) if args.both else (args.shared,)):
+        compare(args.vehicles, args.seconds, shared, args.repeat, args.profile)
+    if args.speed:
+        r = asyncio.run(_speed(20.0))
+        print(f"paper mission (3 vehicles, nothing listening), as fast as possible: "
+              f"{r['mission_s']:.0f} mission s in {r['wall_s']:.2f} wall s = {r['factor']:.0f}x "
+              f"(cpu {r['cpu_pct']:.0f} %, {r['msgs']} messages sent)")
+    load = os.getloadavg()
+    print(f"load average at end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     return 0
 
 
