@@ -120,9 +120,11 @@ class _Grid:
     sin_b: FloatArray
     ours_geometric: FloatArray  # (c,)
     enemy_geometric: FloatArray  # (c,)
-    tsd_rows: dict[tuple[float, float, float, bytes], FloatArray] = field(
+    tsd_rows: dict[tuple[float, float, float, tuple[float, ...]], FloatArray] = field(
         default_factory=dict, compare=False, hash=False)
     """Weighted Tsd over the grid per (ranges, weight, heights): altitudes rarely change."""
+    rotated: dict[float, FloatArray] = field(default_factory=dict, compare=False, hash=False)
+    """The grid's offsets (2, c) from a target at each heading: a target rarely turns."""
 
 
 @lru_cache(maxsize=16)
@@ -159,26 +161,25 @@ def _distance_term(
     """``weight * Tsd`` over the grid for each height, broadcastable to (*height.shape, c)
     (one row for all when every height is the same), computed (and weighted) once per
     height."""
-    flat = np.ravel(height_m)
-    heights = flat.tolist()
-    if heights and heights.count(heights[0]) == len(heights):  # one altitude: the usual case
-        unique, inverse = flat[:1], np.zeros(flat.size, dtype=np.intp)
-    else:
-        unique, inverse = np.unique(height_m, return_inverse=True)
-    key = (missile_range_m, radar_range_m, weight, unique.tobytes())
+    heights = np.ravel(height_m).tolist()
+    one = bool(heights) and heights.count(heights[0]) == len(heights)  # the usual case
+    key = (missile_range_m, radar_range_m, weight, (heights[0],) if one else tuple(heights))
     tsd = grid.tsd_rows.get(key)
     if tsd is None:
+        unique = np.array(key[3]) if one else np.unique(height_m)
         tsd = distance_advantage(grid.range_m, missile_range_m, radar_range_m, unique[:, None])
         if weight != 1.0:
             tsd = weight * tsd
+        if not one:  # one row per height, in the heights' order
+            tsd = tsd[np.unique(height_m, return_inverse=True)[1].reshape(np.shape(height_m))]
         tsd.flags.writeable = False  # shared by every cycle at these heights
         if len(grid.tsd_rows) >= 64:
             grid.tsd_rows.clear()
         grid.tsd_rows[key] = tsd
-    if unique.size == 1:
+    if one:
         row: FloatArray = tsd[0].reshape((1,) * np.ndim(height_m) + tsd.shape[-1:])
         return row
-    return tsd[inverse.reshape(np.shape(height_m))]
+    return tsd
 
 
 @lru_cache(maxsize=16)
@@ -210,19 +211,27 @@ def candidate_points(targets: ArrayLike, params: ScoringParams) -> FloatArray:
 def _candidate_planes(t: FloatArray, params: ScoringParams) -> FloatArray:
     """:func:`candidate_points` as x and y planes (2, k, c), each contiguous."""
     g = _grid(params)
-    ct, st = np.cos(t[:, THETA, None]), np.sin(t[:, THETA, None])
     out = np.empty((2, t.shape[0], g.range_m.size))
-    x, y, tmp = out[0], out[1], np.empty(out.shape[1:])
-    np.multiply(g.cos_b, ct, out=x)
-    np.multiply(g.sin_b, st, out=tmp)
-    x -= tmp
-    x *= g.range_m
-    x += t[:, X, None]
-    np.multiply(g.sin_b, ct, out=y)
-    np.multiply(g.cos_b, st, out=tmp)
-    y += tmp
-    y *= g.range_m
-    y += t[:, Y, None]
+    for j, (x_m, y_m, theta) in enumerate(t[:, :3].tolist()):
+        rotated = g.rotated.get(theta)
+        if rotated is None:  # the grid turned to this heading: kept while the target holds it
+            ct, st = np.cos(theta), np.sin(theta)
+            rotated = np.empty((2, g.range_m.size))
+            x, y, tmp = rotated[0], rotated[1], np.empty(g.range_m.size)
+            np.multiply(g.cos_b, ct, out=x)
+            np.multiply(g.sin_b, st, out=tmp)
+            x -= tmp
+            x *= g.range_m
+            np.multiply(g.sin_b, ct, out=y)
+            np.multiply(g.cos_b, st, out=tmp)
+            y += tmp
+            y *= g.range_m
+            rotated.flags.writeable = False
+            if len(g.rotated) >= 64:
+                g.rotated.clear()
+            g.rotated[theta] = rotated
+        np.add(rotated[0], x_m, out=out[0, j])
+        np.add(rotated[1], y_m, out=out[1, j])
     return out
 
 
@@ -263,6 +272,32 @@ def _neighbour_terms(
     np.exp(g, out=g)
     defense = (g.sum(axis=1, keepdims=True) - g) * (1.0 / (n - 1))
     return defense, separated
+
+
+def _defense_now(uav: FloatArray, params: ScoringParams) -> FloatArray:
+    """Defense_i (n,) of each UAV where it is now: the diagonal of :func:`_neighbour_terms`
+    with the fleet's own positions as the points, by the same operations in the same order
+    (the sum over the others runs along rows there too), without its separation check."""
+    n = uav.shape[0]
+    if n < 2:
+        return np.zeros(n)
+    x, y = uav[:, X], uav[:, Y]
+    dx = np.subtract(x[None, :], x[:, None])  # [j, c]: point c minus UAV j
+    dy = np.subtract(y[None, :], y[:, None])
+    dx *= dx
+    dy *= dy
+    dx += dy
+    g = np.sqrt(dx, out=dx)
+    dp = params.optimal_spacing_m
+    g -= dp
+    g *= 1.0 / (params.defense_spread_K * dp)
+    np.square(g, out=g)
+    np.minimum(g, 700.0, out=g)
+    np.negative(g, out=g)
+    np.exp(g, out=g)
+    defense = np.subtract(np.add.reduce(g, axis=0), np.diagonal(g))
+    defense *= 1.0 / (n - 1)
+    return defense
 
 
 def _candidate_terms(
@@ -407,8 +442,7 @@ def score_fleet(
                     out=planes[axis])
     defense_c, feasible = _candidate_terms(planes, params, as_float(v_reach), tgt)
     del planes
-    defense_now, _ = _neighbour_terms(uav_xy[None], uav_xy, params)
-    defense_now = np.diagonal(defense_now[0])[None, :]  # (1, n): the same for every target
+    defense_now = _defense_now(uav, params)[None, :]  # (1, n): the same for every target
     if k > 1:
         defense_now = np.broadcast_to(defense_now, (k, n))
 
