@@ -295,7 +295,7 @@ def _defense_now(uav: FloatArray, params: ScoringParams) -> FloatArray:
     np.minimum(g, 700.0, out=g)
     np.negative(g, out=g)
     np.exp(g, out=g)
-    defense = np.subtract(np.add.reduce(g, axis=0), np.diagonal(g))
+    defense: FloatArray = np.subtract(np.add.reduce(g, axis=0), np.diagonal(g))
     defense *= 1.0 / (n - 1)
     return defense
 
