@@ -9,6 +9,8 @@ Topics under ``occupy/<mission>/``:
 | ``threat`` | out, every planning cycle | per-UAV indices and P |
 | ``events`` | out | one event |
 | ``tracks/<id>`` | in | an external target track |
+| ``sources/<name>/tracks/<id>`` | in | the same, from the surveillance source ``<name>`` |
+| ``sources/<name>/mark`` | in | ``{"t_s"}``: the source has sent everything up to ``t_s`` |
 | ``cmd`` | in | ``pause``, ``resume``, ``abort``, ``set_weights`` |
 | ``cmd/result`` | out | ``{"id", "command", "ok", "error"}`` for each command |
 
@@ -20,22 +22,31 @@ Inbound is bounded too (issue 8): at most :data:`INBOX_LIMIT` messages wait for 
 for commands only, so a flood of tracks is dropped (and counted) before a single operator
 command is; a payload over :data:`MAX_PAYLOAD_BYTES` is refused unread; the receiver lets the
 planning loop run between every :data:`RECEIVE_BATCH` messages.
+
+Surveillance sources (the bundled fleet's radar, ``sim_link.radar``) publish tracks under
+their own name, so a broker's ACL can keep anyone else off it; the run decides whether it
+trusts the name. In lockstep a source marks each step after its reports (``sources/<name>/
+mark``), and :meth:`MqttBus.wait_for_sources` holds the next planning cycle until every
+trusted source has marked its time (or, silent for ``stall_s``, is declared lost).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
+import math
 import random
 import ssl
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+import time
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
-from urllib.parse import unquote, urlsplit
 
 import aiomqtt
 from aiomqtt.exceptions import MqttConnectError
+
+from .mission import BusUrl, BusUrlError, parse_bus_url
 
 log = logging.getLogger(__name__)
 
@@ -52,42 +63,17 @@ REJECTIONS_LOGGED = 20
 """Refused tracks logged one by one; after these, only counted (``tracks_rejected``)."""
 CONNECTED, CONNECTING, DISCONNECTED, AUTH_FAILED, STOPPED = (
     "connected", "connecting", "disconnected", "auth_failed", "stopped")
+SOURCES = "sources"
+"""``occupy/<mission>/sources/<name>/...``: what a named surveillance source publishes."""
+SOURCE_STALL_S = 10.0
+"""Wall seconds a lockstepped cycle waits for a trusted source's mark before the source is
+declared lost (and no longer waited for until it marks again)."""
 
-
-class BusUrlError(ValueError):
-    """An ``--mqtt`` URL we cannot use."""
-
-
-@dataclass(frozen=True)
-class BusUrl:
-    host: str
-    port: int
-    username: str | None
-    password: str | None
-    tls: bool
-
-    def __str__(self) -> str:  # never print the password
-        user = f"{self.username}@" if self.username else ""
-        return f"{'mqtts' if self.tls else 'mqtt'}://{user}{self.host}:{self.port}"
-
-
-def parse_bus_url(url: str) -> BusUrl:
-    parts = urlsplit(url)
-    if parts.scheme not in ("mqtt", "mqtts"):
-        raise BusUrlError(f"{url!r}: must start with mqtt:// or mqtts://")
-    if not parts.hostname:
-        raise BusUrlError(f"{url!r}: no host")
-    try:
-        port = parts.port or (8883 if parts.scheme == "mqtts" else 1883)
-    except ValueError:
-        raise BusUrlError(f"{url!r}: bad port") from None
-    return BusUrl(parts.hostname, port, unquote(parts.username) if parts.username else None,
-                  unquote(parts.password) if parts.password else None,
-                  parts.scheme == "mqtts")
-
+__all__ = ["AUTH_FAILED", "CONNECTED", "BusUrl", "BusUrlError", "MqttBus", "parse_bus_url"]
 
 CommandHandler = Callable[[str, dict[str, Any]], str | None]  # -> error text, or None if ok
 TrackHandler = Callable[[str, dict[str, Any]], str | None]
+SourceTrackHandler = Callable[[str, str, dict[str, Any]], str | None]  # (source, id, body)
 
 
 class MqttBus:
@@ -95,11 +81,13 @@ class MqttBus:
 
     def __init__(self, url: BusUrl, mission: str, *, on_command: CommandHandler,
                  on_track: TrackHandler, on_state: Callable[[str, str], None] | None = None,
-                 ca_file: str | None = None) -> None:
+                 ca_file: str | None = None,
+                 on_source_track: SourceTrackHandler | None = None) -> None:
         self.url = url
         self.prefix = f"occupy/{mission}"
         self.on_command = on_command
         self.on_track = on_track
+        self.on_source_track = on_source_track
         self.on_state = on_state or (lambda state, detail: None)
         self.ca_file = ca_file
         self.state = DISCONNECTED
@@ -115,6 +103,11 @@ class MqttBus:
         self.commands_dropped = 0
         self._retained: dict[str, bytes] = {}
         self._in_flight = False
+        # Surveillance sources: the latest mark of each (mission s), counts, and the lost.
+        self.source_marks: dict[str, float] = {}
+        self.source_tracks: dict[str, int] = {}
+        self.sources_lost: dict[str, float] = {}  # name -> the time it was waited for
+        self._marked = asyncio.Event()
 
     # -- publishing (never blocks, never raises) --------------------------------------
     def publish(self, subtopic: str, payload: dict[str, Any], *, retain: bool = False,
@@ -174,6 +167,41 @@ class MqttBus:
                 "tracks_rejected": self.tracks_rejected, "inbox_dropped": self.inbox_dropped,
                 "commands_dropped": self.commands_dropped}
 
+    def source_counters(self) -> dict[str, dict[str, Any]]:
+        """Per surveillance source heard: tracks taken in, its last mark, when it was lost."""
+        names = sorted(set(self.source_marks) | set(self.source_tracks) | set(self.sources_lost))
+        return {name: {"tracks": self.source_tracks.get(name, 0),
+                       "last_mark_t_s": self.source_marks.get(name),
+                       "lost_at_t_s": self.sources_lost.get(name)} for name in names}
+
+    async def wait_for_sources(self, until_s: float, sources: Sequence[str],
+                               stall_s: float = SOURCE_STALL_S) -> list[str]:
+        """Until every one of ``sources`` has marked ``until_s`` (mission s): their reports up
+        to then have been handled (a source's messages arrive in the order it sent them).
+        A source not marked within ``stall_s`` wall seconds is declared lost (and waited
+        for again once it marks); returns the sources lost by this call."""
+        def behind() -> list[str]:
+            return [s for s in sources if s not in self.sources_lost
+                    and self.source_marks.get(s, -math.inf) < until_s - 1e-6]
+
+        deadline = time.monotonic() + stall_s
+        pending = behind()
+        while pending:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                for name in pending:
+                    self.sources_lost[name] = until_s
+                    log.warning("surveillance source %r lost: no mark for t=%.3f s within "
+                                "%g s", name, until_s, stall_s)
+                    self.on_state(self.state, f"surveillance source {name!r} lost: no mark "
+                                              f"for t={until_s:.3f} s within {stall_s:g} s")
+                return pending
+            self._marked.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._marked.wait(), min(left, 0.5))
+            pending = behind()
+        return []
+
     async def run(self) -> None:
         delay = 0.5
         while True:
@@ -181,6 +209,8 @@ class MqttBus:
             try:
                 async with self._client() as client:
                     await client.subscribe(f"{self.prefix}/tracks/+", qos=1)
+                    await client.subscribe(f"{self.prefix}/{SOURCES}/+/tracks/+", qos=1)
+                    await client.subscribe(f"{self.prefix}/{SOURCES}/+/mark", qos=1)
                     await client.subscribe(f"{self.prefix}/cmd", qos=1)
                     for topic, data in self._retained.items():  # re-send state after a gap
                         await client.publish(topic, data, qos=1, retain=True)
@@ -248,7 +278,11 @@ class MqttBus:
     def _handle(self, topic: str, payload: Any) -> dict[str, Any] | None:
         """Decode one inbound message; a command gets a result, bad input an error."""
         is_command = topic == f"{self.prefix}/cmd"
-        if not is_command:
+        # sources/<name>/tracks/<id> or sources/<name>/mark: the source's name
+        levels = topic[len(self.prefix) + 1:].split("/")
+        source = levels[1] if levels[0] == SOURCES and len(levels) >= 3 else None
+        is_mark = source is not None and levels[2] == "mark"
+        if not (is_command or is_mark):
             self.tracks_received += 1
         try:
             raw = bytes(payload)
@@ -272,14 +306,37 @@ class MqttBus:
                 log.exception("MQTT command %r failed", name)
                 error = f"command failed: {exc!r}"
             return {"id": body.get("id"), "command": name, "ok": error is None, "error": error}
-        track_id = topic.rsplit("/", 1)[-1]
+        if is_mark:
+            assert source is not None
+            self._source_mark(source, body)
+            return None
+        track_id = levels[-1]
         try:
-            error = self.on_track(track_id, body)
+            if source is None:
+                error = self.on_track(track_id, body)
+            elif self.on_source_track is None:
+                error = "surveillance sources are not taken here"
+            else:
+                self.source_tracks[source] = self.source_tracks.get(source, 0) + 1
+                error = self.on_source_track(source, track_id, body)
         except Exception as exc:  # e.g. a field of the wrong type the handler did not expect
             error = f"track rejected: {exc!r}"
         if error is not None:
             self._track_rejected(track_id, error)
         return None
+
+    def _source_mark(self, source: str, body: dict[str, Any]) -> None:
+        t_s = body.get("t_s")
+        if isinstance(t_s, bool) or not isinstance(t_s, int | float) or not math.isfinite(t_s):
+            self._track_rejected(f"{source}/mark", f"t_s must be mission seconds, got {t_s!r}")
+            return
+        if t_s > self.source_marks.get(source, -math.inf):
+            self.source_marks[source] = float(t_s)
+        if source in self.sources_lost:
+            del self.sources_lost[source]
+            self.on_state(self.state, f"surveillance source {source!r} marks again "
+                                      f"(t={t_s:.3f} s)")
+        self._marked.set()
 
     def _track_rejected(self, where: str, error: str) -> None:
         self.tracks_rejected += 1

@@ -56,6 +56,7 @@ def _run(args: argparse.Namespace) -> int:
         out_dir=Path(args.out) if args.out else None, signing_key=args.signing_key,
         flavour=args.flavour, mqtt=args.mqtt, mqtt_ca=args.mqtt_ca, no_adsb=args.no_adsb,
         track_id=args.track_id, adsb_sources=args.adsb_source or [],
+        surveillance_sources=args.surveillance_source or [],
         max_duration_s=args.duration,
     )
     if args.headless:
@@ -192,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adsb-source", type=int, action="append", metavar="SYSID",
                    help="also take ADS-B from this MAVLink system (a surveillance source; "
                         "repeatable); by default only from the mission's vehicles")
+    p.add_argument("--surveillance-source", action="append", metavar="NAME",
+                   help="take the MQTT tracks of this surveillance source (sources/NAME/"
+                        "tracks/<id>; repeatable; in lockstep each cycle waits for its "
+                        "mark); the bundled fleet's radar is named by the mission")
     p.add_argument("--duration", type=_positive, metavar="S",
                    help="stop after this many mission seconds (default: the mission's)")
     p.set_defaults(func=_run)

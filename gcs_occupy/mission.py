@@ -13,6 +13,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
@@ -34,8 +35,50 @@ DEFAULT_TARGET_RATE_HZ = 2.0
 """How often the target is reported (ADS-B) unless ``[sim] target_rate_hz`` says otherwise."""
 
 
+TARGET_SOURCES = ("adsb", "radar", "both")
+"""How the bundled fleet reports the target (``[sim] target_source``): ADSB_VEHICLE from every
+vehicle within surveillance range, the MQTT surveillance radar (``sim_link.radar``), or both."""
+DEFAULT_RADAR_NAME = "radar"
+"""The radar's source name (``[sim] radar_name``): its topics' ``sources/<name>/`` level."""
+
+
 class MissionError(ValueError):
     """A mission file that cannot be flown; the message names the file and the field."""
+
+
+class BusUrlError(ValueError):
+    """An MQTT broker URL we cannot use (``occupy run --mqtt``, ``[sim] radar_mqtt``)."""
+
+
+@dataclass(frozen=True)
+class BusUrl:
+    """An MQTT broker: ``mqtt://[user:pass@]host:port`` or ``mqtts://...``. Parsed here, the
+    lowest layer, so the ground station's bus and the bundled fleet's radar read it alike."""
+
+    host: str
+    port: int
+    username: str | None
+    password: str | None
+    tls: bool
+
+    def __str__(self) -> str:  # never print the password
+        user = f"{self.username}@" if self.username else ""
+        return f"{'mqtts' if self.tls else 'mqtt'}://{user}{self.host}:{self.port}"
+
+
+def parse_bus_url(url: str) -> BusUrl:
+    parts = urlsplit(url)
+    if parts.scheme not in ("mqtt", "mqtts"):
+        raise BusUrlError(f"{url!r}: must start with mqtt:// or mqtts://")
+    if not parts.hostname:
+        raise BusUrlError(f"{url!r}: no host")
+    try:
+        port = parts.port or (8883 if parts.scheme == "mqtts" else 1883)
+    except ValueError:
+        raise BusUrlError(f"{url!r}: bad port") from None
+    return BusUrl(parts.hostname, port, unquote(parts.username) if parts.username else None,
+                  unquote(parts.password) if parts.password else None,
+                  parts.scheme == "mqtts")
 
 
 class _Table:
@@ -350,6 +393,22 @@ class SimSettings:
     seed: int
     weapon_channel: int
     realism: Realism = field(default_factory=Realism)
+    target_source: str = "adsb"
+    """One of :data:`TARGET_SOURCES`: how the bundled fleet reports the target."""
+    radar_mqtt: str | None = None
+    """The broker the radar publishes to (``occupy sim --radar-mqtt``); ``occupy run`` points
+    the bundled fleet's radar at its own ``--mqtt`` broker instead."""
+    radar_name: str = DEFAULT_RADAR_NAME
+
+    @property
+    def adsb(self) -> bool:
+        """Whether the vehicles forward the target as ADSB_VEHICLE."""
+        return self.target_source in ("adsb", "both")
+
+    @property
+    def radar(self) -> bool:
+        """Whether the MQTT surveillance radar reports the target."""
+        return self.target_source in ("radar", "both")
 
 
 @dataclass(frozen=True)
@@ -484,6 +543,42 @@ def _realism(t: _Table, airframe: Airframe, base: Realism) -> Realism:
         t.fail(f"wind + 3 x gusts ({worst:g} m/s) must be below the airframe's v_min_mps "
                f"({airframe.v_min_mps:g})", key)
     return realism
+
+
+TARGET_REPORT_KEYS: dict[str, str] = {
+    "target_source": f"how the target is reported: {', '.join(TARGET_SOURCES)} (default adsb)",
+    "radar_mqtt": "the surveillance radar's MQTT broker, mqtt://[user:pass@]host:port",
+    "radar_name": f"the radar's source name, its topics' sources/<name>/ (default "
+                  f"{DEFAULT_RADAR_NAME})",
+}
+"""The ``[sim]`` keys of how the target is reported, each with a one-line description."""
+
+
+def _target_reports(t: _Table, base: SimSettings | None) -> dict[str, Any]:
+    """``target_source``, ``radar_mqtt``, ``radar_name`` of a ``[sim]`` table (absent keys
+    keep ``base``'s values)."""
+    source = t.text("target_source", base.target_source if base else "adsb", TARGET_SOURCES)
+    url = t.optional_text("radar_mqtt") if "radar_mqtt" in t.data else (
+        base.radar_mqtt if base else None)
+    if url is not None:
+        try:
+            parse_bus_url(url)
+        except BusUrlError as exc:
+            t.fail(str(exc), "radar_mqtt")
+    name = t.text("radar_name", base.radar_name if base else DEFAULT_RADAR_NAME)
+    # One MQTT topic level: no wildcard, no separator, nothing empty.
+    if not name or any(ch in name for ch in "/+#") or not name.isprintable():
+        t.fail(f"must be one MQTT topic level (no '/', '+', '#'), got {name!r}", "radar_name")
+    return {"target_source": source, "radar_mqtt": url, "radar_name": name}
+
+
+def with_target_reports(mission: Mission, values: Mapping[str, Any], source: str) -> Mission:
+    """``mission`` with some of :data:`TARGET_REPORT_KEYS` set (``occupy sim`` flags),
+    validated as the loader validates the file."""
+    t = _Table(dict(values), "sim", source)
+    sim = replace(mission.sim, **_target_reports(t, mission.sim))
+    t.done()
+    return replace(mission, sim=sim)
 
 
 def with_realism(mission: Mission, values: Mapping[str, Any], source: str) -> Mission:
@@ -643,6 +738,7 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         seed=si.integer("seed", 1),
         weapon_channel=si.integer("weapon_channel", 1, ge=1, le=16),
         realism=_realism(si, airframe, Realism()),
+        **_target_reports(si, None),
     )
     si.done()
 

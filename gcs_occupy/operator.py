@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from .bus import MqttBus, parse_bus_url
@@ -160,18 +160,29 @@ class MqttSurface:
 
     async def open(self, control: RunControl, view: Snapshot) -> Callable[[Snapshot], None]:
         bridge = BusBridge(control)
+        def source_track(source: str, track_id: str, body: dict[str, Any]) -> str | None:
+            return control.external_track(track_id, body, source)
+
         self.bus = bridge.bus = MqttBus(
             self.url, view.mission.name, on_command=bridge.on_command,
-            on_track=control.external_track, on_state=bridge.on_state, ca_file=self.ca_file)
+            on_track=control.external_track, on_state=bridge.on_state, ca_file=self.ca_file,
+            on_source_track=source_track)
         self._task = asyncio.create_task(self.bus.run(), name="mqtt bus")
         return bridge.publish
+
+    async def lockstep_gate(self, until_s: float, sources: Sequence[str]) -> None:
+        """Lockstep: return once every surveillance source of ``sources`` has marked
+        ``until_s`` (its reports up to then taken in), or has been declared lost."""
+        if self.bus is not None and sources:
+            await self.bus.wait_for_sources(until_s, sources)
 
     async def close(self, outcome: str) -> dict[str, Any]:
         bus = self.bus
         if bus is None:
             return {}
         figures = {"published": bus.published, "dropped": bus.dropped,
-                   "reconnects": bus.reconnects, "state": bus.state, **bus.inbound_counters()}
+                   "reconnects": bus.reconnects, "state": bus.state, **bus.inbound_counters(),
+                   "sources": bus.source_counters()}
         bus.publish("state", {"phase": "ENDED", "outcome": outcome}, retain=True)
         await asyncio.sleep(0.05)  # let the sender take it
         await bus.close(self._task)

@@ -85,9 +85,11 @@ class RunControl(Protocol):
     def bus_state(self, state: str, detail: str) -> None:
         """The bus's connection state changed: shown in the view, kept in the event log."""
 
-    def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
-        """A target track from outside the MAVLink links (the bus's ``tracks/<id>``, JSON
-        fields as the README gives them); None, or why it is refused."""
+    def external_track(self, track_id: str, body: dict[str, Any],
+                       source: str | None = None) -> str | None:
+        """A target track from outside the MAVLink links (the bus's ``tracks/<id>``, or
+        ``sources/<source>/tracks/<id>`` from a named surveillance source; JSON fields as
+        the README gives them); None, or why it is refused."""
 
 
 class Surface(Protocol):

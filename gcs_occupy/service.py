@@ -159,6 +159,9 @@ class Engagement:
         self.late_cycles = 0
         self.event_count = 0
         self._last_tracks: list[TrackState] = []
+        # planned, not yet recorded: (decision, states, snapshots, t, target)
+        self._planned: tuple[Decision, list[VehicleState], dict[int, VehicleSnapshot], float,
+                             TrackState | None] | None = None
 
     # -- events -----------------------------------------------------------------------
     def event(self, record: dict[str, Any]) -> None:
@@ -391,6 +394,15 @@ class Engagement:
         return out
 
     def cycle(self) -> Decision:
+        """One planning cycle: :meth:`plan` (decide and send), then :meth:`record`."""
+        decision = self.plan()
+        self.record()
+        return decision
+
+    def plan(self) -> Decision:
+        """Plan for now and send the decision (setpoints now, commands as tasks); what
+        :meth:`decide_outcome` reads is up to date. :meth:`record` must follow before the
+        next plan (lockstep runs it after the grant, while the fleet steps)."""
         t = self.clock.now()
         states, snaps = self._vehicle_states()
         self.tracks.observe((v.x_m, v.y_m) for v in states if v.link_ok)
@@ -400,6 +412,17 @@ class Engagement:
             self.event({"event": "planner", "t_s": round(t, 3), "text": text})
         self._apply(decision, snaps)
         target = next((tr for tr in tracks if tr.track_id == decision.track_id), None)
+        self._view(states, target)
+        self._planned = (decision, states, snaps, t, target)
+        return decision
+
+    def record(self) -> None:
+        """The planned cycle's bookkeeping: the scorecard, the snapshot and its listeners,
+        cycles.jsonl. Nothing here is sent or changes what the fleet does next."""
+        if self._planned is None:
+            return
+        decision, states, snaps, t, target = self._planned
+        self._planned = None
         self._bookkeep(decision, states, t, target)
         self.snapshot.t_s, self.snapshot.wall_s = t, self.clock.wall_elapsed()
         self.snapshot.decision, self.snapshot.vehicles = decision, snaps
@@ -412,7 +435,6 @@ class Engagement:
             except Exception:
                 log.exception("snapshot listener failed")
         self.cycles += 1
-        return decision
 
     def _apply(self, decision: Decision, snaps: dict[int, VehicleSnapshot]) -> None:
         vehicles = self.backend.vehicles
@@ -452,17 +474,9 @@ class Engagement:
         """The ground station's view of the run's figures (gcs_occupy.scorecard)."""
         dt = 0.0 if self._last_cycle_t is None else t - self._last_cycle_t
         self._last_cycle_t = t
-        index = self._uav_index
-        xyz, alive = self._view_xyz, self._view_alive
-        xyz[:] = np.nan
-        alive[:] = False
-        for v in states:
-            k = index[v.sysid]
-            xyz[k] = (v.x_m, v.y_m, v.alt_m)
-            alive[k] = v.link_ok
         tgt = None if target is None or target.destroyed else (
             target.x_m, target.y_m, target.theta_rad, target.alt_m)
-        self.score.update(dt, xyz, alive, tgt)
+        self.score.update(dt, self._view_xyz, self._view_alive, tgt)
         if self.score.time_to_occupy_s is None and target is not None and decision.uavs:
             by_id = {v.sysid: v for v in states}
             uavs = [u for u in decision.uavs if u.sysid in by_id]
@@ -473,6 +487,17 @@ class Engagement:
                 self.score.cycle(t, np.array([u.distance_m for u in uavs]),
                                  np.array([u.m for u in uavs]), off,
                                  np.array([u.P for u in uavs]))
+
+    def _view(self, states: list[VehicleState], target: TrackState | None) -> None:
+        """Where our vehicles and the target are as this cycle saw them."""
+        index = self._uav_index
+        xyz, alive = self._view_xyz, self._view_alive
+        xyz[:] = np.nan
+        alive[:] = False
+        for v in states:
+            k = index[v.sysid]
+            xyz[k] = (v.x_m, v.y_m, v.alt_m)
+            alive[k] = v.link_ok
         self._target = target
 
     def decide_outcome(self, decision: Decision) -> str | None:
@@ -673,9 +698,10 @@ class Lockstep:
         last_progress = time.monotonic()
         seen = station.marked_until()
         while seen is None or seen < until_s - 1e-6:
-            station.marked.clear()
             try:
-                await asyncio.wait_for(station.marked.wait(), LOCKSTEP_BEACON_S)
+                # the mark's datagram resolves the future: one loop pass, no task
+                async with asyncio.timeout(LOCKSTEP_BEACON_S):
+                    await station.wait_marked(until_s)
             except TimeoutError:
                 if self.stopped():  # Ctrl-C reaches the fleet too: that is no error
                     raise Stopped from None
@@ -693,16 +719,36 @@ class Lockstep:
         return seen
 
     async def start(self, timeout_s: float) -> None:
-        """Wait for the first mark on every link (the fleet repeats it while paused)."""
+        """Wait for the first mark on every link (the fleet repeats it while paused); from
+        then on what the station sends goes out with the next grant."""
+        self.station.hold_sends()
         self.clock.advance_to(await self._marked(0.0, timeout_s, regrant=False))
 
     async def step(self, until_s: float) -> None:
-        until_s = round(until_s * 1000.0) / 1000.0
+        """Grant ``until_s`` and wait for the fleet to get there."""
+        await self.pace(until_s)
+        self.grant(until_s)
+        await self.wait(until_s)
+
+    async def pace(self, until_s: float) -> None:
+        """Sleep as long as the speed-up cap asks before granting ``until_s``."""
         cap = self.clock.speedup
         if math.isfinite(cap):
             await asyncio.sleep(max(0.0, until_s / cap - self.clock.wall_elapsed()))
+
+    def grant(self, until_s: float) -> float:
+        """Send the grant (with everything queued before it) and return it as granted, on
+        the millisecond grid the wire carries. The caller may work until :meth:`wait`:
+        the fleet steps meanwhile."""
+        until_s = round(until_s * 1000.0) / 1000.0
         self.clock.granted_s = until_s
         self.station.grant(until_s)
+        return until_s
+
+    async def wait(self, until_s: float) -> None:
+        """Until the fleet has marked ``until_s``: the clock moves there and every task it
+        wakes has run (and queued what it sends) before this returns."""
+        until_s = round(until_s * 1000.0) / 1000.0
         self.clock.advance_to(await self._marked(until_s, LOCKSTEP_STALL_S, regrant=True))
         self.steps += 1
         await settle()
@@ -897,15 +943,25 @@ async def run_mission(options: RunOptions,
         next_t = clock.now()
         throttle = LateThrottle() if fleet is not None and driver is None else None
         while not stop.is_set():
+            if driver is not None:
+                decision = run.plan()
+                result = run.decide_outcome(decision)
+                if result is None:
+                    next_s = decision.t_s + period
+                    await settle()  # what this cycle sends goes with the grant
+                    await driver.pace(next_s)
+                    driver.grant(next_s)
+                run.record()  # while the fleet steps (the other core)
+                if result is not None:
+                    outcome = result
+                    break
+                await driver.wait(next_s)
+                continue
             decision = run.cycle()
             result = run.decide_outcome(decision)
             if result is not None:
                 outcome = result
                 break
-            if driver is not None:
-                await settle()  # what this cycle sends goes before the grant
-                await driver.step(decision.t_s + period)
-                continue
             next_t += period
             late = clock.now() > next_t + period
             if late:  # fell behind: say so, do not try to catch up

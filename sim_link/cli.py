@@ -23,15 +23,21 @@ from gcs_occupy.catalog import resolve_mission
 from gcs_occupy.mission import (
     FLAVOURS,
     REALISM_KEYS,
+    TARGET_REPORT_KEYS,
+    TARGET_SOURCES,
+    BusUrlError,
     Fault,
     MissionError,
     load_mission,
+    parse_bus_url,
     with_realism,
+    with_target_reports,
 )
 from gcs_occupy.protocol import DONE_NAME, GRANT_NAME, LOCKSTEP_IDLE_EXIT_S, REFEREE_COMPID
 
 from .faults import FaultSpecError, parse_flag
 from .fleet import LINK_KINDS, run_fleet
+from .radar import Radar, track_name
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -145,6 +151,15 @@ def build_parser() -> argparse.ArgumentParser:
         realism.add_argument("--" + key.replace("_", "-"), dest="sim_" + key,
                              type=str if mode else float, metavar="MODE" if mode else "X",
                              help=text)
+    radar = p.add_argument_group(
+        "target reports", "how the target is reported: the mission's [sim] keys of the same "
+                          "names (default: the mission's; ADS-B only)")
+    for key, text in TARGET_REPORT_KEYS.items():
+        radar.add_argument("--" + key.replace("_", "-"), dest="sim_" + key,
+                           choices=TARGET_SOURCES if key == "target_source" else None,
+                           metavar=None if key == "target_source" else key.split("_")[-1]
+                           .upper(), help=text)
+    radar.add_argument("--radar-mqtt-ca", metavar="FILE", help="CA certificate for mqtts://")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
 
@@ -155,6 +170,19 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
                if getattr(args, "sim_" + k) is not None}
     if realism:  # validated as the file's keys are
         mission = with_realism(mission, realism, f"{args.mission} (flags)")
+    reports = {k: getattr(args, "sim_" + k) for k in TARGET_REPORT_KEYS
+               if getattr(args, "sim_" + k) is not None}
+    if reports:
+        mission = with_target_reports(mission, reports, f"{args.mission} (flags)")
+    radar_url = None
+    if mission.sim.radar:
+        if mission.sim.radar_mqtt is None:
+            raise _BadInput(f"target_source {mission.sim.target_source!r} needs a broker: "
+                            f"--radar-mqtt URL or [sim] radar_mqtt")
+        try:
+            radar_url = parse_bus_url(mission.sim.radar_mqtt)
+        except BusUrlError as exc:  # checked by the loader already; kept for the type
+            raise _BadInput(f"--radar-mqtt {exc}") from None
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise _BadInput(f"--duration must be > 0, got {args.duration}")
     loop = asyncio.get_running_loop()
@@ -169,13 +197,26 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
             signing_key=args.signing_key, event_log=args.event_log,
             lockstep=args.lockstep, idle_exit_s=args.idle_exit,
         )
-        async with cm as fleet:
+        async with cm as fleet, contextlib.AsyncExitStack() as stack:
             for ep in fleet.endpoints:
                 print(ep.line())
             tg = fleet.world.target
+            said = []
+            if mission.sim.adsb:
+                said.append(f"as ADSB_VEHICLE by every vehicle within "
+                            f"{mission.sim.surveillance_range_m / 1000:g} km")
+            radar: Radar | None = None
+            if radar_url is not None:
+                radar = Radar(fleet.world, radar_url, lockstep=args.lockstep,
+                              ca_file=args.radar_mqtt_ca, speedup=args.speedup)
+                if args.lockstep:
+                    fleet.mark_sinks.append(radar.on_mark)
+                radar_task = asyncio.create_task(radar.run(), name="radar")
+                stack.push_async_callback(radar.close, radar_task)
+                said.append(f"by the MQTT radar {radar.name!r} on {radar_url}, topic "
+                            f"{radar.prefix}/tracks/{track_name(mission)}")
             print(f"TARGET {tg.name} icao=0x{tg.icao_address:06X} motion={tg.motion} "
-                  f"reported as ADSB_VEHICLE by every vehicle within "
-                  f"{mission.sim.surveillance_range_m / 1000:g} km")
+                  f"reported {' and '.join(said)}")
             changed = mission.sim.realism.changed()
             if changed:
                 print("realism: " + " ".join(f"{k}={v:g}" if isinstance(v, float) else
@@ -197,9 +238,13 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
                 truth = {"t_s": round(fleet.world.t_s, 3), "seed": fleet.world.seed,
                          **fleet.world.scene.truth.as_dict()}
                 Path(args.truth).write_text(json.dumps(truth, indent=1) + "\n")
+            if radar is not None:
+                await radar.close(radar_task)  # what is queued goes out first (1 s at most)
             stats = fleet.stats()
             print(f"stopped at t={fleet.world.t_s:.1f} s; links {stats['links']}; "
                   f"faults {stats['faults']}", flush=True)
+            if radar is not None:
+                print(f"radar: {radar.stats()}", flush=True)
     except ValueError as exc:
         raise _BadInput(str(exc)) from None
     except OSError as exc:

@@ -145,11 +145,14 @@ class FleetRunner:
         self.grant_seq = 0
         self.grants = 0
         self.idle_exit = False
-        self._granted = asyncio.Event()
+        self._granted: asyncio.Future[None] | None = None  # the paused loop waits on it
         self._last_grant_wall = clock()
         self.referee_encoders = [Encoder(sid, self.key, compid=REFEREE_COMPID)
                                  for sid in world.sysids]
         world.event_sinks.append(self._judgement_out)
+        # Called with the mission time after each step mark and each repeat of it while
+        # paused (the MQTT radar's marks: sim_link.radar).
+        self.mark_sinks: list[Callable[[float], None]] = []
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -168,7 +171,7 @@ class FleetRunner:
             self.link_of = list(self.links)
         try:
             for ln in self.links:
-                ln.on_input = self.flush
+                ln.on_input = self._input_done
                 await ln.start()
         except BaseException:
             for ln in self.links:
@@ -222,6 +225,13 @@ class FleetRunner:
             return
         w.receive(i, msg)
 
+    def _input_done(self) -> None:
+        """After a read: send the replies now, unless a granted step is about to run (it
+        sends them with its telemetry and mark, in one datagram)."""
+        if self.lockstep and self.world.t_s + self.world.dt_s * 0.5 <= self.granted_t_s:
+            return
+        self.flush()
+
     def flush(self, mark: bool = False) -> None:
         """Encode and send everything the world has said; ``mark``: then the step mark on
         every link (in the same datagrams)."""
@@ -271,7 +281,9 @@ class FleetRunner:
             self.granted_t_s = until_s
             self.grant_seq = int(msg.value)
             self.grants += 1
-            self._granted.set()
+            waiter = self._granted
+            if waiter is not None and not waiter.done():
+                waiter.set_result(None)
 
     def _judgement_out(self, record: dict[str, Any]) -> None:
         """A referee judgement as structured data (NAMED_VALUE_INT from the referee
@@ -304,6 +316,8 @@ class FleetRunner:
             if frame is not None:
                 ln.send_frame(frame)
             ln.flush()
+        for sink in self.mark_sinks:
+            sink(w.t_s)
 
     def _release_delayed(self) -> None:
         t = self.world.t_s
@@ -354,9 +368,11 @@ class FleetRunner:
                     self.flush(mark=True)
                     await asyncio.sleep(0)
                     continue
-                self._granted.clear()
+                # the grant's datagram resolves the future: one loop pass, no extra task
+                self._granted = asyncio.get_running_loop().create_future()
                 try:
-                    await asyncio.wait_for(self._granted.wait(), LOCKSTEP_BEACON_S)
+                    async with asyncio.timeout(LOCKSTEP_BEACON_S):
+                        await self._granted
                 except TimeoutError:
                     if self.clock() - self._last_grant_wall >= self.idle_exit_s:
                         log.warning("no lockstep grant for %.0f s: exiting", self.idle_exit_s)

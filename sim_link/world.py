@@ -215,7 +215,7 @@ class World:
         """The scene's report of the target as ADSB_VEHICLE fields (shared by every
         reporting vehicle), with the report's ``seq``; None before the first report."""
         rep = self.scene.target_report()
-        if rep is None:
+        if rep is None or not self.mission.sim.adsb:  # [sim] target_source = "radar"
             return None
         if self._adsb_t != rep.seq:
             tg = self.target

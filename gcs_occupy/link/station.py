@@ -99,6 +99,8 @@ STREAMS_HZ = {33: 10.0, 32: 10.0, 1: 1.0, 245: 1.0, 246: 2.0, 24: 1.0,
               30: 2.0, 74: 2.0, 85: 1.0, 87: 1.0}
 VELOCITY_FRESH_S = 1.0
 GPS_FIX_3D = 3
+STREAM_OVERDUE = 1.05
+"""A setpoint not re-sent for this many stream periods is overdue (5 % for jitter)."""
 TIMESYNC_EVERY_S = 2.0
 """Mission seconds between two TIMESYNC requests to each vehicle (the latency probe)."""
 MAX_CONFLICT_SOURCES = 256
@@ -363,7 +365,8 @@ class GroundStation:
         self.on_judgement = on_judgement or (lambda sysid, kind, t_s, value: None)
         # Lockstep: the last step mark (mission s) each transport delivered.
         self.marks: dict[int, float] = {}
-        self.marked = asyncio.Event()
+        # (mission s, future): resolved once every link has marked that far
+        self._mark_waiter: tuple[float, asyncio.Future[None]] | None = None
         self._grant_seq = 0
         self._handlers: dict[str, Callable[[Any, MavlinkVehicle | None, int], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -479,17 +482,37 @@ class GroundStation:
         return True
 
     # -- lockstep ---------------------------------------------------------------------
+    def hold_sends(self) -> None:
+        """Lockstep: from now on what is sent waits for the next :meth:`grant` and goes out
+        with it, one datagram per peer (the fleet wakes once a step, and anything sent while
+        it steps reaches it at the next grant, never in the middle of a step)."""
+        for transport in self.transports:
+            transport.held = True
+
     def grant(self, until_s: float) -> None:
         """Let a lockstepped fleet run to ``until_s`` (on every link; grants are absolute,
-        so repeating one is harmless)."""
+        so repeating one is harmless); sent at once, after everything queued before it."""
         self._grant_seq += 1
         self.broadcast(encode.lockstep_grant(until_s, self._grant_seq))
+        for transport in self.transports:
+            transport.flush()
 
     def marked_until(self) -> float | None:
         """The mission time every lockstepped link has reached (None before all marked)."""
         if len(self.marks) < len(self.transports) or not self.marks:
             return None
         return min(self.marks.values())
+
+    def wait_marked(self, until_s: float) -> asyncio.Future[None]:
+        """A future resolved when every link has marked ``until_s`` (within a microsecond),
+        straight from the datagram that brings the mark: no poll, no extra task."""
+        waiter: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        seen = self.marked_until()
+        if seen is not None and seen >= until_s - 1e-6:
+            waiter.set_result(None)
+        else:
+            self._mark_waiter = (until_s, waiter)
+        return waiter
 
     async def command(self, vehicle: MavlinkVehicle, message: Outbound, timeout_s: float,
                       retries: int) -> int:
@@ -561,18 +584,24 @@ class GroundStation:
         self.stream_setpoints([v for v, _ in pairs if v.link_ok], self.clock.now())
 
     async def _stream_loop(self) -> None:
-        """Re-send each vehicle's setpoint when it has not been sent for a period (the
-        planner was late or paused), so the autopilot sees at least ``setpoint_rate_hz``
-        (PX4 leaves OFFBOARD without a stream)."""
+        """Re-send each vehicle's setpoint when it is overdue (not sent for
+        :data:`STREAM_OVERDUE` periods: the planner was late or paused), so the autopilot
+        hears one at least every 1.55 periods of ``setpoint_rate_hz`` (PX4 leaves OFFBOARD
+        without a stream). Checked every half period; a cycle that sends on time is never
+        doubled, also when it falls on the same instant (lockstep: always)."""
         period = 1.0 / self.setpoint_rate_hz
+        overdue_s = STREAM_OVERDUE * period
         next_t = self.clock.now()
         while True:
             now = self.clock.now()
             stale = [v for v in self.vehicles.values()
                      if v.streaming and v.setpoint is not None and v.link_ok
-                     and now - v.last_setpoint_t >= 0.95 * period]
-            self.stream_setpoints(stale, now)
-            next_t = max(next_t + period, self.clock.now())
+                     and now - v.last_setpoint_t > overdue_s]
+            if stale:
+                self.stream_setpoints(stale, now)
+            next_t += 0.5 * period
+            if next_t <= now:  # behind (or lockstep, which wakes us a grant later)
+                next_t = now + 0.5 * period
             await self.clock.sleep_until(next_t)
 
     def stream_setpoints(self, vehicles: list[MavlinkVehicle], now: float) -> None:
@@ -749,7 +778,13 @@ class GroundStation:
                 return
             if ref.t_s >= self.marks.get(key, -1.0):
                 self.marks[key] = ref.t_s
-                self.marked.set()
+                waiting = self._mark_waiter
+                if waiting is not None:
+                    seen = self.marked_until()
+                    if seen is not None and seen >= waiting[0] - 1e-6:
+                        self._mark_waiter = None
+                        if not waiting[1].done():
+                            waiting[1].set_result(None)
             return
         vehicle = self.vehicles.get(sysid)
         # Believed only from the link (and peer) the vehicle was discovered on.

@@ -90,12 +90,18 @@ class Transport:
         self.bytes_in = 0
         self.bytes_out = 0
         self.send_errors = 0
+        self.held = False
+        """Queue what is sent until :meth:`flush` (lockstep: everything sent between two
+        grants goes out with the second, one datagram per peer)."""
 
     async def open(self) -> None:
         raise NotImplementedError
 
     def send(self, data: bytes, peer: Peer | None = None) -> None:
         raise NotImplementedError
+
+    def flush(self) -> None:
+        """Send what is queued now (a stream transport queues nothing)."""
 
     async def close(self) -> None:
         raise NotImplementedError
@@ -191,7 +197,7 @@ class UdpTransport(Transport):
                 self._sendto(bytes(buf), target)
                 buf.clear()
             buf += data
-        if not self._flush_soon:
+        if not self._flush_soon and not self.held:
             try:
                 asyncio.get_running_loop().call_soon(self.flush)
                 self._flush_soon = True
