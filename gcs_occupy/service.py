@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -24,7 +25,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,6 +89,7 @@ class RunOptions:
     no_adsb: bool = False
     track_id: str | None = None  # the target's track id (default: the mission's enemy)
     adsb_sources: list[int] = field(default_factory=list)  # besides our own vehicles
+    surveillance_sources: list[str] = field(default_factory=list)  # MQTT sources/<name>/
     fleet_args: list[str] = field(default_factory=list)
     max_duration_s: float | None = None
     discovery_timeout_s: float = _DISCOVERY_TIMEOUT_S
@@ -240,8 +242,10 @@ class Engagement:
             return
         self.tracks.update(track, self.clock.arrival_s(), rank=rank)
 
-    def external_track(self, track_id: str, body: dict[str, Any]) -> str | None:
-        """A track from the bus (``tracks/<id>``): JSON with lat/lon/alt and velocity."""
+    def external_track(self, track_id: str, body: dict[str, Any],
+                       source: str | None = None) -> str | None:
+        """A track from the bus (``tracks/<id>``, or ``sources/<source>/tracks/<id>`` from a
+        surveillance source): JSON with lat/lon/alt and velocity."""
         ident = track_id_from_name(track_id)
         try:
             lat, lon = float(body["lat_deg"]), float(body["lon_deg"])
@@ -256,19 +260,29 @@ class Engagement:
             return f"track needs lat_deg, lon_deg and heading_deg+speed_mps or " \
                    f"v_north_mps+v_east_mps: {exc}"
         track = track_from_report(self.mission.origin, ident, lat, lon, alt, heading, speed,
-                                  str(body.get("callsign", track_id)), "mqtt")
+                                  str(body.get("callsign", track_id)),
+                                  "mqtt" if source is None else f"mqtt/{source}")
         if track is None:
             return "track values out of range"
+        # A named source is trusted only when named (--surveillance-source, the bundled
+        # fleet's radar); the plain bus ranks below it.
+        rank = RANK_EXTERNAL
+        if source is not None:
+            if source not in self.options.surveillance_sources:
+                self.tracks.refuse(track, Rejection.UNTRUSTED_SOURCE, f"source {source!r}")
+                return f"untrusted surveillance source {source!r}"
+            rank = RANK_SURVEILLANCE
         # The report's own time (mission seconds, the clock `state` publishes), so delivery
         # delay does not become position error; without one, its arrival. The table
-        # rejects a time from the future or older than the track timeout.
-        now = self.clock.now()
+        # rejects a time from the future or older than the track timeout. In lockstep what
+        # arrives during a step is of the step's end (arrival_s), as ADS-B is dated.
+        now = self.clock.arrival_s()
         seen_t = body.get("t_s", now)
         if isinstance(seen_t, bool) or not isinstance(seen_t, int | float):
             return f"t_s must be a number of mission seconds, got {seen_t!r}"
         if track.track_id in self.destroyed_tracks:
             return None
-        rejected = self.tracks.update(track, float(seen_t), now, rank=RANK_EXTERNAL)
+        rejected = self.tracks.update(track, float(seen_t), now, rank=rank)
         return None if rejected is None else f"implausible track: {rejected.value}"
 
     # -- the operator's control (runview.RunControl) -------------------------------------
@@ -692,6 +706,9 @@ class Lockstep:
         self.alive = alive
         self.stopped = stopped
         self.steps = 0
+        # Awaited with each step's time after the fleet's marks, before the clock moves:
+        # the MQTT surveillance sources' marks (operator.MqttSurface.lockstep_gate).
+        self.gates: list[Callable[[float], Awaitable[None]]] = []
 
     async def _marked(self, until_s: float, stall_s: float, regrant: bool) -> float:
         station = self.station
@@ -722,7 +739,10 @@ class Lockstep:
         """Wait for the first mark on every link (the fleet repeats it while paused); from
         then on what the station sends goes out with the next grant."""
         self.station.hold_sends()
-        self.clock.advance_to(await self._marked(0.0, timeout_s, regrant=False))
+        seen = await self._marked(0.0, timeout_s, regrant=False)
+        for gate in self.gates:
+            await gate(0.0)
+        self.clock.advance_to(seen)
 
     async def step(self, until_s: float) -> None:
         """Grant ``until_s`` and wait for the fleet to get there."""
@@ -749,7 +769,10 @@ class Lockstep:
         """Until the fleet has marked ``until_s``: the clock moves there and every task it
         wakes has run (and queued what it sends) before this returns."""
         until_s = round(until_s * 1000.0) / 1000.0
-        self.clock.advance_to(await self._marked(until_s, LOCKSTEP_STALL_S, regrant=True))
+        seen = await self._marked(until_s, LOCKSTEP_STALL_S, regrant=True)
+        for gate in self.gates:
+            await gate(until_s)
+        self.clock.advance_to(seen)
         self.steps += 1
         await settle()
 
@@ -864,6 +887,17 @@ async def run_mission(options: RunOptions,
     if not options.lockstep and math.isinf(options.speedup):
         raise RunError("--speedup max needs lockstep with the bundled fleet; "
                        "a free-running run needs a finite speed-up")
+    if bundled and mission.sim.radar:
+        # The bundled fleet's radar publishes to our broker, a named surveillance source.
+        if not options.mqtt:
+            raise RunError(f"the mission reports the target by MQTT radar ([sim] "
+                           f"target_source = {mission.sim.target_source!r}): give --mqtt URL, "
+                           f"the broker the radar publishes to")
+        options.fleet_args = [*options.fleet_args, "--radar-mqtt", options.mqtt,
+                              *(["--radar-mqtt-ca", options.mqtt_ca] if options.mqtt_ca else [])]
+        if mission.sim.radar_name not in options.surveillance_sources:
+            options.surveillance_sources = [*options.surveillance_sources,
+                                            mission.sim.radar_name]
     folder = options.out_dir or default_run_dir(mission.name)
     recorder = RunRecorder(folder)
     seed = (mission.sim.seed if options.seed is None else options.seed) if bundled else None
@@ -924,6 +958,11 @@ async def run_mission(options: RunOptions,
         if isinstance(clock, LockstepClock):
             driver = Lockstep(run.backend, clock, period,
                               fleet.alive if fleet is not None else lambda: True, stop.is_set)
+            sources = tuple(options.surveillance_sources)
+            for surface in opened if sources else ():
+                gate = getattr(surface, "lockstep_gate", None)  # the bus's (not every surface)
+                if gate is not None:
+                    driver.gates.append(functools.partial(gate, sources=sources))
             await driver.start(options.discovery_timeout_s)
             found = await driver.discover(len(mission.uavs), options.discovery_timeout_s)
         else:
