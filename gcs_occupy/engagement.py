@@ -8,7 +8,8 @@ seeded draws), without MAVLink: everything is synchronous, so a run is a pure fu
 Per planning period (``1 / planner.rate_hz``), as the lockstepped ground station does:
 
 * **What the planner sees** - each vehicle as its latest telemetry sample (taken at the
-  fleet's ``telemetry_rate_hz``), and the target only through a
+  fleet's ``telemetry_rate_hz``; its GPS health from the scene's ``gps_fault`` windows), and
+  the target only through a
   :class:`~gcs_occupy.tracks.TrackTable` fed with the target as the vehicles report it by
   ADS-B (:data:`sim_link.telemetry.ADSB_RATE_HZ`, while some live UAV is within surveillance
   range), extrapolated to the cycle's time. A killed target is reported to the planner as
@@ -163,6 +164,7 @@ class _View:
         self.adsb_seq = -1  # the scene's last target report taken
         self.rows: list[list[float]] = []
         self.alive: list[bool] = []
+        self.gps_ok: list[bool] = []
         self.last_track: TrackState | None = None
         self.destroyed = False
         self.sample()
@@ -175,6 +177,8 @@ class _View:
             # as the telemetry says it: reported position, course and speed over the ground
             self.rows = sc.reported_fleet().tolist()
             self.alive = sc.state.alive.tolist()
+            # GPS health as the telemetry reports it (the scene's gps_fault windows)
+            self.gps_ok = (~sc.gps_bad).tolist()
             self.next_telemetry_s = max(self.next_telemetry_s + self.telemetry_dt_s, t)
         if t + _EPS_S >= self.next_adsb_s:
             self.next_adsb_s = max(self.next_adsb_s + self.adsb_dt_s, t)
@@ -199,9 +203,9 @@ class _View:
         sc = self.scene
         missiles = sc.referee.missiles.tolist()
         return [VehicleState(sid, r[0], r[1], r[2], r[3], r[4], armed=True,
-                             airborne=True, link_ok=up, missiles_left=int(k))
-                for sid, r, up, k in zip(sc.sysids, self.rows, self.alive, missiles,
-                                         strict=True)]
+                             airborne=True, link_ok=up, missiles_left=int(k), gps_ok=gps)
+                for sid, r, up, k, gps in zip(sc.sysids, self.rows, self.alive, missiles,
+                                              self.gps_ok, strict=True)]
 
     def target_destroyed(self) -> None:
         """The referee's kill reached the ground station: stop tracking, report destroyed."""

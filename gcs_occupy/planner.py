@@ -47,7 +47,11 @@ geometry, and the planner does it in three steps:
   released yet, wingmen hold fire and are its back-up.
 
 Wingmen fly their leader-follower slots (:func:`formation_slot`, VSG at the slot moving with
-the leader, speed trimmed on the along-track slot error) in FORM_UP and TRACK; from OCCUPY on
+the leader, speed trimmed on the along-track slot error) in FORM_UP and TRACK, except a wingman
+whose GPS has failed (``gps_ok`` False): a slot is a point beside the leader that it cannot find
+without a position fix, so it keeps its present course at its cruise speed instead (task
+``course``: a heading and a speed need no fix, and it stays roughly with the formation) and does
+not hold up the form-up; from OCCUPY on
 each UAV, wingmen included, flies its own clear run-in when it has one (each UAV is scored,
 the paper's table has P per UAV), else the gate / pseudo point. A UAV without a clear run-in
 that is inside the enemy's sector within 1.25 radar ranges steers at its pseudo point (the
@@ -136,6 +140,9 @@ class VehicleState:
     link_ok: bool = True
     in_guided_mode: bool = True
     missiles_left: int = 0
+    gps_ok: bool = True
+    """The vehicle's GPS is healthy (SYS_STATUS / GPS_RAW_INT). Without it its position is not
+    to be trusted, so it is not sent to a formation slot (task ``course``, see the module doc)."""
 
 
 @dataclass(frozen=True)
@@ -160,7 +167,7 @@ class Setpoint:
     that fly to positions). ``aim_xy_m`` is the point guidance is steering at (pseudo point,
     gate, slot or placeholder), ``None`` for pure course commands. ``loiter`` means: circle
     ``lead_xy_m`` at ``loiter_radius_m`` (HOLD); ``task`` says why (slot, track, escape,
-    occupy, egress, hold, takeoff).
+    occupy, egress, hold, takeoff, lead, course).
     """
 
     sysid: int
@@ -497,6 +504,9 @@ class Planner:
             elif self._phase is Phase.FORM_UP:
                 if v.sysid == leader.sysid:
                     out.append(self._course(v, v.theta_rad, self._cruise[v.sysid], "lead", None))
+                elif not v.gps_ok:  # no slot it could hold: keep the course
+                    out.append(self._course(v, v.theta_rad, self._cruise[v.sysid], "course",
+                                            None))
                 else:
                     slot_rows.append(len(out))
                     out.append(self._loiter(v))  # replaced below, all slots in one call
@@ -538,7 +548,8 @@ class Planner:
     def _maybe_end_form_up(self, live: Sequence[VehicleState], leader: VehicleState, t_s: float,
                            events: list[str]) -> None:
         cap = self.mission.planner.capture_distance_m
-        wingmen = [v for v in live if v.sysid != leader.sysid]
+        # A wingman without GPS flies no slot (it keeps its course): it cannot join.
+        wingmen = [v for v in live if v.sysid != leader.sysid and v.gps_ok]
         joined = True
         if wingmen:
             gap = self._slots_xy(wingmen, leader) - np.array([[v.x_m, v.y_m] for v in wingmen])
@@ -616,7 +627,7 @@ class Planner:
             elif in_danger[i]:
                 task = "escape"
             elif i != li and self._phase in (Phase.FORM_UP, Phase.TRACK):
-                task = "slot"
+                task = "slot" if v.gps_ok else "course"  # no slot without a position fix
             else:
                 task = "track"
             tasks.append(task)
@@ -702,10 +713,14 @@ class Planner:
             away = np.arctan2(fleet[:, 1] - track.y_m, fleet[:, 0] - track.x_m)
             course = np.where(egress, away, course)
             speed = np.where(egress, af.v_max_mps, speed)
+        if "course" in tasks:  # no GPS: the present course at cruise speed, no aim point
+            keep = np.array([t == "course" for t in tasks])
+            course = np.where(keep, theta, course)
+            speed = np.where(keep, cruise, speed)
 
         aims: list[tuple[float, float] | None] = [
-            None if t == "egress" else (x, y) for t, (x, y) in zip(tasks, aim.tolist(),
-                                                                  strict=True)]
+            None if t in ("egress", "course") else (x, y)
+            for t, (x, y) in zip(tasks, aim.tolist(), strict=True)]
         setpoints = self._courses(live, course, speed, tasks, aims)
         for i, t in enumerate(tasks):
             if t in ("hold", "takeoff"):

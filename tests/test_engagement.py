@@ -7,6 +7,7 @@ with the mission's seed (1) the leader's first missile hits.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from gcs_occupy.planner import Planner, Setpoint
 from gcs_occupy.protocol import LossCause, Outcome
 from gcs_occupy.scorecard import EGRESS_S
 from sim_link import physics as ph
+from sim_link.faults import make_fault
 from sim_link.scene import Scene
 from sim_link.testing import gcs_message, mission_variant
 from sim_link.world import World
@@ -122,6 +124,30 @@ def test_one_uav_failed_mid_approach_the_others_reform_and_finish_honestly(missi
         assert set(result.leader[after]) == {1.0}
     # With the mission's seed the two that are left still destroy the target.
     assert result.outcome is Outcome.TARGET_DESTROYED
+
+
+def test_a_gps_fault_in_the_scene_reaches_the_planner_and_takes_the_wingman_off_its_slot(
+        mission):
+    """The runner reports GPS health from the scene's gps_fault windows (issue 8 item 7):
+    while UAV1's GPS is out it keeps its course instead of flying its slot, then rejoins."""
+    seen: list[tuple[float, bool, str]] = []
+
+    class Spy(Planner):
+        def plan(self, vehicles, tracks, t_s):  # type: ignore[no-untyped-def]
+            vs = list(vehicles)
+            d = super().plan(vs, tracks, t_s)
+            if d.setpoints:
+                seen.append((t_s, next(v.gps_ok for v in vs if v.sysid == 1),
+                             d.setpoint(1).task))
+            return d
+
+    faulty = dataclasses.replace(mission, faults=(make_fault("gps_fault", 1, 5.0, 15.0),))
+    run_engagement(faulty, duration_s=25.0, planner=Spy(faulty))
+    out = {task for t, ok, task in seen if not ok}
+    assert all(not ok for t, ok, _ in seen if 5.2 <= t < 15.0)  # a telemetry sample late
+    assert all(ok for t, ok, _ in seen if t < 5.0 or t >= 15.2)
+    assert out == {"course"}
+    assert {task for t, ok, task in seen if t < 5.0 or t >= 15.2} == {"slot"}
 
 
 def test_abort_from_the_operator_ends_the_run(mission):

@@ -122,6 +122,34 @@ def test_form_up_times_out_when_wingmen_are_far(mission):
     assert any("form-up timeout" in e for e in d.events)
 
 
+def test_a_wingman_without_gps_keeps_its_course_instead_of_flying_to_its_slot(mission):
+    """Issue 8 item 7: a slot is a point it cannot find without a fix, so it holds its course
+    and speed; it does not hold up the form-up; the wingman with GPS still flies its slot."""
+    planner = Planner(mission)
+    leader = initial_vehicles(mission)[1]
+    vehicles = in_slots(mission, leader)
+    # UAV1 km off its slot with a failed GPS, heading away from it; UAV3 in its slot.
+    vehicles[0] = dataclasses.replace(vehicles[0], x_m=vehicles[0].x_m - 6000.0,
+                                      theta_rad=2.5, gps_ok=False)
+    d = planner.plan(vehicles, [initial_track(mission)], 0.0)
+    assert d.phase is Phase.TRACK and any("formed up" in e for e in d.events)
+    sp = d.setpoint(1)
+    assert sp.task == "course" and sp.aim_xy_m is None and not sp.loiter
+    assert sp.course_rad == pytest.approx(2.5) and sp.speed_mps == pytest.approx(450.0)
+    assert d.setpoint(3).task == "slot"
+    # Form-up without a track: the same (no slot while the GPS is out), and back once it is.
+    planner = Planner(mission)
+    d = planner.plan(vehicles, [], 0.0)
+    assert d.phase is Phase.TRACK  # formed up: UAV3 is in its slot, UAV1 does not count
+    planner = Planner(mission)
+    far = [dataclasses.replace(v, x_m=v.x_m - 6000.0) if v.sysid == 3 else v for v in vehicles]
+    d = planner.plan(far, [], 0.0)
+    assert d.phase is Phase.FORM_UP
+    assert d.setpoint(1).task == "course" and d.setpoint(3).task == "slot"
+    d = planner.plan([dataclasses.replace(v, gps_ok=True) for v in far], [], 0.1)
+    assert d.setpoint(1).task == "slot" and d.setpoint(1).aim_xy_m is not None
+
+
 def test_leader_with_a_clear_run_in_moves_track_to_occupy_and_attack(mission):
     planner = planner_in_track(mission)
     vehicles, track = abeam(mission, 2500.0)
