@@ -77,7 +77,7 @@ FloatArray = np.ndarray
 class UnicycleRow:
     """One extra unicycle integrated with the fleet (see :meth:`FleetState.step`)."""
 
-    state: FloatArray  # (4,) x, y, theta, v
+    state: tuple[float, float, float, float]  # x, y, theta, v
     speed_cmd: float
     turn_rate_cmd: float
     v_min: float
@@ -257,12 +257,12 @@ class FleetState:
 
     # -- the step -----------------------------------------------------------------------
 
-    def step(self, dt_s: float, extra: UnicycleRow | None = None) -> FloatArray | None:
+    def step(self, dt_s: float, extra: UnicycleRow | None = None
+             ) -> tuple[float, float, float, float] | None:
         """Advance every live vehicle by ``dt_s`` seconds (vectorised over the fleet).
 
-        ``extra``: one more unicycle (the target) integrated in the same
-        :func:`unicycle_step` call, to save its fixed cost; its new ``(x, y, theta, v)``
-        row is returned.
+        ``extra``: one more unicycle (the target) integrated by the same law (on floats:
+        :func:`_unicycle_row_step`); its new ``(x, y, theta, v)`` row is returned.
         """
         n = self.x_m.shape[0]
         if dt_s <= 0.0 or n == 0:
@@ -327,22 +327,14 @@ class FleetState:
         if LAND in present:
             speed_cmd = np.where(mode == LAND, v_min, speed_cmd)
 
-        # unicycle_step, inlined on the fleet's columns plus the extra row (one set of
-        # numpy calls for both): np.clip(a, lo, hi) is np.minimum(np.maximum(a, lo), hi).
+        # unicycle_step, inlined on the fleet's columns: np.clip(a, lo, hi) is
+        # np.minimum(np.maximum(a, lo), hi).
         v_max, a_max = self.v_max_mps, self.accel_max_mps2
-        if extra is None:
-            ux, uy, uth, uv, usc, uu, uvmin, uvmax, uamax, uumax = (
-                x, y, theta, v_eff, speed_cmd, u, v_min, v_max, a_max, u_max)
-        else:
-            cols = np.empty((10, n + 1))
-            cols[:, :n] = (x, y, theta, v_eff, speed_cmd, u, v_min, v_max, a_max, u_max)
-            es = extra.state
-            cols[:, n] = (es[0], es[1], es[2], es[3], extra.speed_cmd, extra.turn_rate_cmd,
-                          extra.v_min, extra.v_max, extra.a_max, extra.u_max)
-            ux, uy, uth, uv, usc, uu, uvmin, uvmax, uamax, uumax = cols
+        ux, uy, uth, uv, usc, uu, uvmin, uvmax, uamax, uumax = (
+            x, y, theta, v_eff, speed_cmd, u, v_min, v_max, a_max, u_max)
         uu = np.minimum(np.maximum(uu, -uumax), uumax)
         # The fleet's clipped turn rate (what it reports), unless a vehicle is on the ground.
-        turn_rate = uu if extra is None else uu[:n]
+        turn_rate = uu
         dv_max = uamax * dt_s
         new_v = np.minimum(np.maximum(
             uv + np.minimum(np.maximum(usc - uv, -dv_max), dv_max), uvmin), uvmax)
@@ -352,15 +344,9 @@ class FleetState:
         new_theta = np.where(new_theta >= TWO_PI, 0.0, new_theta)
         wind = self.wind_xy_mps
         if wind is not None:
-            if extra is not None:
-                wind = np.vstack([wind, extra.wind_xy_mps])
             new_x = new_x + dt_s * wind[:, 0]
             new_y = new_y + dt_s * wind[:, 1]
-        if extra is None:
-            extra_row = None
-        else:
-            extra_row = np.array([new_x[n], new_y[n], new_theta[n], new_v[n]])
-            new_x, new_y, new_theta, new_v = new_x[:n], new_y[:n], new_theta[:n], new_v[:n]
+        extra_row = None if extra is None else _unicycle_row_step(extra, dt_s, wind is not None)
 
         # Altitude: first-order lag on the setpoint with the climb limit.
         alt_target = self.cmd_alt_m
@@ -439,6 +425,28 @@ class FleetState:
         """Bank angle of a coordinated turn at the current turn rate and speed."""
         bank: FloatArray = np.arctan(self.v_mps * self.turn_rate_radps / 9.80665)
         return bank
+
+
+def _unicycle_row_step(row: UnicycleRow, dt_s: float, windy: bool
+                       ) -> tuple[float, float, float, float]:
+    """:meth:`FleetState.step`'s unicycle law for the one extra row, on Python floats: the
+    same operations in the same order as the fleet's numpy columns (IEEE arithmetic, and
+    ``math.cos``/``sin`` and ``%`` give what ``np.cos``/``sin`` and ``np.mod`` give), at a
+    fraction of the cost of merging a row into the fleet's arrays. ``windy``: the fleet has
+    a wind, and the row's ``wind_xy_mps`` is added to its ground velocity."""
+    x, y, theta, v = row.state
+    u = min(max(row.turn_rate_cmd, -row.u_max), row.u_max)
+    dv_max = row.a_max * dt_s
+    new_v = min(max(v + min(max(row.speed_cmd - v, -dv_max), dv_max), row.v_min), row.v_max)
+    new_x = x + dt_s * v * math.cos(theta)
+    new_y = y + dt_s * v * math.sin(theta)
+    new_theta = (theta + dt_s * u) % TWO_PI
+    if new_theta >= TWO_PI:
+        new_theta = 0.0
+    if windy:
+        new_x = new_x + dt_s * row.wind_xy_mps[0]
+        new_y = new_y + dt_s * row.wind_xy_mps[1]
+    return new_x, new_y, new_theta, new_v
 
 
 class WindField:

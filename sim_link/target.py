@@ -86,11 +86,11 @@ class Target:
         if not self.alive:
             return None
         self.u_radps = self.turn_command(uav_xy) if self.motion != "straight" else 0.0
-        return UnicycleRow(np.array([self.x_m, self.y_m, self.theta_rad, self.v_mps]),
+        return UnicycleRow((self.x_m, self.y_m, self.theta_rad, self.v_mps),
                            self.v_mps, self.u_radps, self.v_mps, self.v_mps, 1.0,
                            self.u_max_radps)
 
-    def apply(self, row: np.ndarray | None, dt_s: float) -> None:
+    def apply(self, row: tuple[float, float, float, float] | None, dt_s: float) -> None:
         """Take the new ``(x, y, theta, v)`` integrated by the fleet's step."""
         if row is not None and self.alive:
             self.x_m, self.y_m, self.theta_rad, self.v_mps = (float(c) for c in row)
