@@ -49,7 +49,16 @@ from gcs_occupy.protocol import (
     Judgement,
 )
 
-from .transport import Encoder, Link, TcpLink, UdpLink, signing_key
+from .transport import (
+    Batch,
+    Encoder,
+    Link,
+    TcpLink,
+    UdpLink,
+    encode_batch,
+    signing_key,
+    unsigned_batches,
+)
 from .world import World
 
 log = logging.getLogger(__name__)
@@ -236,18 +245,29 @@ class FleetRunner:
         """Encode and send everything the world has said; ``mark``: then the step mark on
         every link (in the same datagrams)."""
         w = self.world
-        out = w.drain()
+        faults = w.faults
+        lossy = faults.any_link_fault
+        # Streamed telemetry stays packed per message type (a header and a CRC per vehicle:
+        # transport.encode_batch) unless signing or a link fault needs each message alone.
+        batched = self.key is None and not lossy and unsigned_batches()
+        out = w.drain_items() if batched else w.drain()
         # Links given frames now, in first-use order (the others have nothing buffered:
         # every path that buffers a frame flushes its links).
         used: dict[Link, None] = {}
         if out:
-            faults = w.faults
-            lossy = faults.any_link_fault
             t = w.t_s
             encoders = self.encoders
             link_of = self.link_of
             sysids = w.sysids
-            for i, name, fields in out:
+            for item in out:
+                if isinstance(item, Batch):
+                    for i, packed in zip(item.vehicles, encode_batch(item, encoders),
+                                        strict=True):
+                        ln = link_of[i]
+                        ln.send_frame(packed)
+                        used[ln] = None
+                    continue
+                i, name, fields = item
                 if lossy:
                     # Encoded before the radio loses it: a lost frame used its sequence
                     # number, as on a real link (ground stations see loss as gaps).

@@ -23,7 +23,7 @@ VFR_HUD for speeds above 327 m/s).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -35,8 +35,12 @@ from gcs_occupy.model.frames import PlanningFrame
 from .physics import FleetState
 from .scene import Scene
 from .target import Target
+from .transport import Batch
 
-Outbound = tuple[int, str, dict[str, Any]]
+Outbound = tuple[int, str, Mapping[str, Any]]
+Item = Outbound | Batch
+"""What the world's outbox holds: one message, or one message type said by several
+vehicles (:meth:`Batch.messages` gives it as messages)."""
 
 INT16_MAX = 32767
 UINT16_MAX = 65535
@@ -143,9 +147,16 @@ class Streams:
         return out
 
 
-def _clip_int(values: np.ndarray, lo: int, hi: int) -> list[int]:
-    clipped: list[float] = np.minimum(np.maximum(values, lo), hi).tolist()
-    return [int(v) for v in clipped]
+def _clip_int(values: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Whole numbers (already rounded) clipped to a MAVLink integer field's range."""
+    clipped: np.ndarray = np.minimum(np.maximum(values, lo), hi).astype(np.int64)
+    return clipped
+
+
+def _emit(name: str, idx: np.ndarray, values: dict[str, Any], out: list[Item]) -> None:
+    """Message ``name`` for vehicles ``idx``: ``values`` maps each field to a column (one
+    value per vehicle) or to one value for all; packed at once (:class:`Batch`)."""
+    out.append(Batch(name, idx.tolist(), values))
 
 
 class VehicleFields(Protocol):
@@ -203,7 +214,7 @@ class Builders:
             self._geo_t = w.t_s
         return self._geo
 
-    def build(self, name: str, idx: np.ndarray, out: list[Outbound]) -> None:
+    def build(self, name: str, idx: np.ndarray, out: list[Item]) -> None:
         method = PER_VEHICLE_FIELDS.get(name)
         if method is not None:
             self.b_per_vehicle(name, method, idx, out)
@@ -214,7 +225,7 @@ class Builders:
 
     # -- per-vehicle messages from the autopilots --------------------------------------
 
-    def b_per_vehicle(self, name: str, method: str, idx: np.ndarray, out: list[Outbound]
+    def b_per_vehicle(self, name: str, method: str, idx: np.ndarray, out: list[Item]
                       ) -> None:
         """A message whose fields each vehicle's autopilot builds (None: nothing to send)."""
         autopilots = self.world.autopilots
@@ -223,130 +234,115 @@ class Builders:
             if fields is not None:
                 out.append((i, name, fields))
 
-    def b_mission_current(self, idx: np.ndarray, out: list[Outbound]) -> None:
-        for i in idx.tolist():
-            out.append((i, "MISSION_CURRENT", {"seq": 0, "total": 0, "mission_state": 1,
-                                               "mission_mode": 0}))
+    def b_mission_current(self, idx: np.ndarray, out: list[Item]) -> None:
+        _emit("MISSION_CURRENT", idx, {"seq": 0, "total": 0, "mission_state": 1,
+                                       "mission_mode": 0}, out)
 
     # -- vectorised state messages ------------------------------------------------------
 
-    def b_system_time(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_system_time(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
-        unix_us = int((w.wall_epoch_s + w.t_s) * 1e6)
-        boot_ms = w.boot_ms
-        for i in idx.tolist():
-            out.append((i, "SYSTEM_TIME", {"time_unix_usec": unix_us, "time_boot_ms": boot_ms}))
+        _emit("SYSTEM_TIME", idx, {"time_unix_usec": int((w.wall_epoch_s + w.t_s) * 1e6),
+                                   "time_boot_ms": w.boot_ms}, out)
 
-    def b_global_position_int(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_global_position_int(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
         s = w.state
         lat, lon, alt = self.geodetic()
-        lat_i = _clip_int(np.round(lat[idx] * 1e7), -900000000, 900000000)
-        lon_i = _clip_int(np.round(lon[idx] * 1e7), -1800000000, 1800000000)
-        alt_mm = _clip_int(np.round(alt[idx] * 1000.0), -(2**31), 2**31 - 1)
-        rel_mm = _clip_int(np.round((s.alt_m[idx] - w.home_alt_m[idx]) * 1000.0), -(2**31),
-                           2**31 - 1)
         th, v = s.theta_rad[idx], s.v_mps[idx]
         gv = w.scene.ground_velocity()
         v_n, v_e = (v * np.sin(th), v * np.cos(th)) if gv is None else (gv[1][idx], gv[0][idx])
-        vn = _clip_int(np.round(100.0 * v_n), -INT16_MAX, INT16_MAX)
-        ve = _clip_int(np.round(100.0 * v_e), -INT16_MAX, INT16_MAX)
-        vd = _clip_int(np.round(-100.0 * s.climb_mps[idx]), -INT16_MAX, INT16_MAX)
-        hdg = _clip_int(np.round(np.degrees(theta_to_yaw(th)) * 100.0) % 36000, 0, 35999)
-        boot = w.boot_ms
-        for k, i in enumerate(idx.tolist()):
-            out.append((i, "GLOBAL_POSITION_INT", {
-                "time_boot_ms": boot, "lat": lat_i[k], "lon": lon_i[k], "alt": alt_mm[k],
-                "relative_alt": rel_mm[k], "vx": vn[k], "vy": ve[k], "vz": vd[k], "hdg": hdg[k]}))
+        _emit("GLOBAL_POSITION_INT", idx, {
+            "time_boot_ms": w.boot_ms,
+            "lat": _clip_int(np.round(lat[idx] * 1e7), -900000000, 900000000),
+            "lon": _clip_int(np.round(lon[idx] * 1e7), -1800000000, 1800000000),
+            "alt": _clip_int(np.round(alt[idx] * 1000.0), -(2**31), 2**31 - 1),
+            "relative_alt": _clip_int(np.round((s.alt_m[idx] - w.home_alt_m[idx]) * 1000.0),
+                                      -(2**31), 2**31 - 1),
+            "vx": _clip_int(np.round(100.0 * v_n), -INT16_MAX, INT16_MAX),
+            "vy": _clip_int(np.round(100.0 * v_e), -INT16_MAX, INT16_MAX),
+            "vz": _clip_int(np.round(-100.0 * s.climb_mps[idx]), -INT16_MAX, INT16_MAX),
+            "hdg": _clip_int(np.round(np.degrees(theta_to_yaw(th)) * 100.0) % 36000, 0, 35999),
+        }, out)
 
-    def b_gps_raw_int(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_gps_raw_int(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
         s = w.state
         lat, lon, alt = self.geodetic()
-        lat_i = _clip_int(np.round(lat[idx] * 1e7), -900000000, 900000000)
-        lon_i = _clip_int(np.round(lon[idx] * 1e7), -1800000000, 1800000000)
-        alt_mm = _clip_int(np.round(alt[idx] * 1000.0), -(2**31), 2**31 - 1)
         speed, course = s.v_mps[idx], s.theta_rad[idx]
         gv = w.scene.ground_velocity()
         if gv is not None:
             speed, course = np.hypot(gv[0][idx], gv[1][idx]), np.arctan2(gv[1][idx], gv[0][idx])
-        vel = _clip_int(np.round(100.0 * speed), 0, UINT16_MAX - 1)
-        cog = _clip_int(np.round(np.degrees(theta_to_yaw(course)) * 100.0) % 36000, 0, 35999)
-        t_us = int(w.t_s * 1e6)
-        for k, i in enumerate(idx.tolist()):
-            bad = w.gps_bad[i]
-            out.append((i, "GPS_RAW_INT", {
-                "time_usec": t_us, "fix_type": 1 if bad else 3, "lat": lat_i[k], "lon": lon_i[k],
-                "alt": alt_mm[k], "eph": 9999 if bad else 80, "epv": 9999 if bad else 120,
-                "vel": vel[k], "cog": cog[k], "satellites_visible": 3 if bad else 14}))
+        bad = w.gps_bad[idx]
+        _emit("GPS_RAW_INT", idx, {
+            "time_usec": int(w.t_s * 1e6), "fix_type": np.where(bad, 1, 3),
+            "lat": _clip_int(np.round(lat[idx] * 1e7), -900000000, 900000000),
+            "lon": _clip_int(np.round(lon[idx] * 1e7), -1800000000, 1800000000),
+            "alt": _clip_int(np.round(alt[idx] * 1000.0), -(2**31), 2**31 - 1),
+            "eph": np.where(bad, 9999, 80), "epv": np.where(bad, 9999, 120),
+            "vel": _clip_int(np.round(100.0 * speed), 0, UINT16_MAX - 1),
+            "cog": _clip_int(np.round(np.degrees(theta_to_yaw(course)) * 100.0) % 36000, 0,
+                             35999),
+            "satellites_visible": np.where(bad, 3, 14),
+        }, out)
 
-    def b_local_position_ned(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_local_position_ned(self, idx: np.ndarray, out: list[Item]) -> None:
         scene = self.world.scene
         s = scene.state
         th, v = s.theta_rad[idx], s.v_mps[idx]
         east, north = scene.reported_xy()
-        xs, ys, zs = north[idx].tolist(), east[idx].tolist(), (-s.alt_m[idx]).tolist()
         gv = scene.ground_velocity()
-        vxs, vys = ((v * np.sin(th)).tolist(), (v * np.cos(th)).tolist()) if gv is None else (
-            gv[1][idx].tolist(), gv[0][idx].tolist())
-        vzs = (-s.climb_mps[idx]).tolist()
-        boot = self.world.boot_ms
-        for k, i in enumerate(idx.tolist()):
-            out.append((i, "LOCAL_POSITION_NED", {
-                "time_boot_ms": boot, "x": xs[k], "y": ys[k], "z": zs[k],
-                "vx": vxs[k], "vy": vys[k], "vz": vzs[k]}))
+        vx, vy = (v * np.sin(th), v * np.cos(th)) if gv is None else (gv[1][idx], gv[0][idx])
+        _emit("LOCAL_POSITION_NED", idx, {
+            "time_boot_ms": self.world.boot_ms, "x": north[idx], "y": east[idx],
+            "z": -s.alt_m[idx], "vx": vx, "vy": vy, "vz": -s.climb_mps[idx]}, out)
 
-    def b_attitude(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_attitude(self, idx: np.ndarray, out: list[Item]) -> None:
         s = self.world.state
         v = np.maximum(s.v_mps[idx], 0.1)
         roll = np.arctan(s.v_mps[idx] * s.turn_rate_radps[idx] / 9.80665)
-        # A positive (CCW) math turn rate is a left turn: negative roll, negative yaw rate.
-        rolls = (-roll).tolist()
-        pitches = np.arctan2(s.climb_mps[idx], v).tolist()
         yaw = theta_to_yaw(s.theta_rad[idx])
-        yaws = np.where(yaw > math.pi, yaw - 2 * math.pi, yaw).tolist()
-        yawspeeds = (-s.turn_rate_radps[idx]).tolist()
-        boot = self.world.boot_ms
-        for k, i in enumerate(idx.tolist()):
-            out.append((i, "ATTITUDE", {
-                "time_boot_ms": boot, "roll": rolls[k], "pitch": pitches[k], "yaw": yaws[k],
-                "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": yawspeeds[k]}))
+        # A positive (CCW) math turn rate is a left turn: negative roll, negative yaw rate.
+        _emit("ATTITUDE", idx, {
+            "time_boot_ms": self.world.boot_ms, "roll": -roll,
+            "pitch": np.arctan2(s.climb_mps[idx], v),
+            "yaw": np.where(yaw > math.pi, yaw - 2 * math.pi, yaw),
+            "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": -s.turn_rate_radps[idx]}, out)
 
-    def b_vfr_hud(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_vfr_hud(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
         s = w.state
         _, _, alt = self.geodetic()
-        heading = _clip_int(np.round(np.degrees(theta_to_yaw(s.theta_rad[idx]))) % 360, 0, 359)
-        speeds = s.v_mps[idx].tolist()
+        speeds = s.v_mps[idx]
         gv = w.scene.ground_velocity()
-        ground = speeds if gv is None else np.hypot(gv[0][idx], gv[1][idx]).tolist()
-        alts = alt[idx].tolist()
-        climbs = s.climb_mps[idx].tolist()
-        for k, i in enumerate(idx.tolist()):
-            throttle = 0 if s.on_ground[i] and not w.autopilots[i].armed else 60
-            out.append((i, "VFR_HUD", {
-                "airspeed": speeds[k], "groundspeed": ground[k], "heading": heading[k],
-                "throttle": throttle, "alt": alts[k], "climb": climbs[k]}))
+        aps = w.autopilots
+        idle = [bool(s.on_ground[i]) and not aps[i].armed for i in idx.tolist()]
+        _emit("VFR_HUD", idx, {
+            "airspeed": speeds,
+            "groundspeed": speeds if gv is None else np.hypot(gv[0][idx], gv[1][idx]),
+            "heading": _clip_int(np.round(np.degrees(theta_to_yaw(s.theta_rad[idx]))) % 360,
+                                 0, 359),
+            "throttle": np.where(idle, 0, 60), "alt": alt[idx], "climb": s.climb_mps[idx],
+        }, out)
 
-    def b_altitude(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_altitude(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
         s = w.state
         _, _, alt = self.geodetic()
-        t_us = int(w.t_s * 1e6)
-        for i in idx.tolist():
-            amsl = float(alt[i])
-            rel = float(s.alt_m[i] - w.home_alt_m[i])
-            out.append((i, "ALTITUDE", {
-                "time_usec": t_us, "altitude_monotonic": amsl, "altitude_amsl": amsl,
-                "altitude_local": float(s.alt_m[i]), "altitude_relative": rel,
-                "altitude_terrain": rel, "bottom_clearance": rel}))
+        amsl = alt[idx]
+        rel = s.alt_m[idx] - w.home_alt_m[idx]
+        _emit("ALTITUDE", idx, {
+            "time_usec": int(w.t_s * 1e6), "altitude_monotonic": amsl, "altitude_amsl": amsl,
+            "altitude_local": s.alt_m[idx], "altitude_relative": rel, "altitude_terrain": rel,
+            "bottom_clearance": rel}, out)
 
-    def b_extended_sys_state(self, idx: np.ndarray, out: list[Outbound]) -> None:
-        for i in idx.tolist():
-            out.append((i, "EXTENDED_SYS_STATE", {
-                "vtol_state": 0, "landed_state": self.world.autopilots[i].landed_state()}))
+    def b_extended_sys_state(self, idx: np.ndarray, out: list[Item]) -> None:
+        aps = self.world.autopilots
+        _emit("EXTENDED_SYS_STATE", idx, {
+            "vtol_state": 0,
+            "landed_state": np.array([aps[i].landed_state() for i in idx.tolist()])}, out)
 
-    def b_adsb_vehicle(self, idx: np.ndarray, out: list[Outbound]) -> None:
+    def b_adsb_vehicle(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
         tgt = w.target
         if not tgt.alive:
@@ -362,5 +358,5 @@ class Builders:
         seq, fields = report
         seen = seen[self._adsb_seq[seen] < seq]  # each report forwarded once per vehicle
         self._adsb_seq[seen] = seq
-        for i in seen.tolist():
-            out.append((i, "ADSB_VEHICLE", fields))
+        if seen.size:
+            out.append(Batch("ADSB_VEHICLE", seen.tolist(), fields, shared=True))

@@ -29,20 +29,23 @@ from __future__ import annotations
 import asyncio
 import inspect
 import logging
+import re
 import socket
 import struct
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs_occupy.signing import SignatureCheck, shared_state, signing_key, timestamp_now
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Encoder", "Link", "Receiver", "TcpLink", "UdpLink", "signing_key"]
+__all__ = ["Batch", "Encoder", "Link", "Packed", "Packer", "Receiver", "TcpLink", "UdpLink",
+           "encode_batch", "signing_key", "unsigned_batches"]
 
 MAX_DATAGRAM = 1200
 PEER_IDLE_S = 30.0
@@ -125,6 +128,214 @@ class _Layout:
 
 _LAYOUTS: dict[str, _Layout | None] = {}
 
+_NUMPY_CODES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4",
+                "q": "<i8", "Q": "<u8", "f": "<f4", "d": "<f8"}
+_FORMAT_TOKEN = re.compile(r"(\d*)([a-zA-Z])")
+
+
+class Packer:
+    """One message type's payload as a numpy record, to pack a whole batch of vehicles at
+    once (``np.zeros(n, dtype)``, one column assignment per field, one ``tobytes``).
+
+    The record is pymavlink's own ``unpacker`` format field for field, so a row's bytes are
+    what ``struct.pack`` gives for the same values (floats round to float32 the same way;
+    integers must already be in range: builders clip them, numpy would wrap).
+    """
+
+    __slots__ = ("_crc_tables", "crc_extra", "defaults", "dtype", "msg_hi", "msg_lo", "size")
+
+    def __init__(self, cls: Any) -> None:
+        fmt: str = cls.unpacker.format
+        if not fmt.startswith("<"):
+            raise ValueError(f"{cls.__name__}: not a little-endian layout ({fmt})")
+        tokens = _FORMAT_TOKEN.findall(fmt[1:])
+        names = list(cls.ordered_fieldnames)
+        if len(tokens) != len(names):
+            raise ValueError(f"{cls.__name__}: {fmt} does not match {names}")
+        formats: list[Any] = []
+        for count, code in tokens:
+            if code == "s":
+                formats.append(f"S{count or 1}")
+            elif int(count or 1) > 1:
+                formats.append((_NUMPY_CODES[code], (int(count),)))
+            else:
+                formats.append(_NUMPY_CODES[code])
+        self.dtype = np.dtype({"names": names, "formats": formats})
+        self.size = int(cls.unpacker.size)
+        if self.dtype.itemsize != self.size:
+            raise ValueError(f"{cls.__name__}: record of {self.dtype.itemsize} bytes, "
+                             f"pymavlink packs {self.size}")
+        params = inspect.signature(cls.__init__).parameters
+        self.defaults = {k: params[k].default for k in names
+                         if params[k].default is not inspect.Parameter.empty}
+        self.msg_lo = cls.id & 0xFFFF
+        self.msg_hi = cls.id >> 16
+        self.crc_extra = bytes((cls.crc_extra,))
+        self._crc_tables: dict[int, tuple[np.ndarray, int]] = {}
+
+    def pack(self, rows: int, values: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``rows`` payloads as a ``(rows, size)`` byte array and each one's MAVLink 2
+        length (trailing zero bytes dropped, at least one kept); ``values``: field -> array
+        of ``rows`` values or one value for every row; fields not given take the
+        constructor's defaults (extensions)."""
+        rec = np.zeros(rows, self.dtype)
+        for k, v in values.items():
+            rec[k] = v
+        for k, v in self.defaults.items():
+            if k not in values and v:
+                rec[k] = v
+        raw = rec.view(np.uint8).reshape(rows, self.size)
+        nonzero = raw != 0
+        # length = 1 + index of the last non-zero byte (1 for an all-zero payload)
+        lengths = self.size - np.argmax(nonzero[:, ::-1], axis=1)
+        lengths[~nonzero.any(axis=1)] = 1
+        return raw, lengths
+
+    def crc_table(self, length: int) -> tuple[np.ndarray, int]:
+        """The X.25 CRC of a frame with a ``length``-byte payload as a table: the CRC is
+        linear in the bytes it covers (header after the magic, payload, crc_extra), so it
+        is ``constant ^ XOR over positions j of table[j, byte_j]`` (one gather for a whole
+        batch instead of one call per frame). Cached per length."""
+        cached = self._crc_tables.get(length)
+        if cached is None:
+            assert _CRC16 is not None
+            m = 9 + length + 1
+            table = np.array([[_CRC16(bytes(j) + bytes((b,)) + bytes(m - 1 - j), 0)
+                               for b in range(256)] for j in range(m)], dtype=np.uint16)
+            cached = self._crc_tables[length] = (table, int(_CRC16(bytes(m), 0xFFFF)))
+        return cached
+
+    @staticmethod
+    def of(name: str) -> Packer:
+        packer = _PACKERS.get(name)
+        if packer is None:
+            packer = _PACKERS[name] = Packer(message_class(name))
+        return packer
+
+
+_PACKERS: dict[str, Packer] = {}
+
+
+class Packed(Mapping[str, Any]):
+    """One vehicle's message of a packed batch: its payload bytes, and its fields as a
+    read-only mapping (the keys its builder gave; what tests, signing and pymavlink read).
+
+    ``columns`` is the batch's field -> column (or shared value) dict, ``row`` this
+    vehicle's row in it; the payload was packed for the whole batch by :meth:`Packer.pack`,
+    so :meth:`Encoder.encode` only adds the header and the CRC.
+    """
+
+    __slots__ = ("columns", "packer", "payload", "row")
+
+    def __init__(self, packer: Packer, payload: bytes, values: dict[str, Any],
+                 row: int) -> None:
+        self.packer = packer
+        self.payload = payload
+        self.columns = values
+        self.row = row
+
+    def __getitem__(self, key: str) -> Any:
+        v = self.columns[key]
+        if isinstance(v, np.ndarray):
+            v = v[self.row]
+        return v.item() if isinstance(v, np.generic) else v
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.columns)
+
+    def __len__(self) -> int:
+        return len(self.columns)
+
+    def __repr__(self) -> str:
+        return f"Packed({dict(self)!r})"
+
+
+class Batch:
+    """One message type said by several vehicles at once, packed in one go.
+
+    ``vehicles``: the fleet indices (row ``r`` is vehicle ``vehicles[r]``); ``values``:
+    field -> column (one value per row) or one value for every row; with ``shared`` one
+    payload said by all. The fleet encodes a batch with :func:`encode_batch` (headers and
+    CRCs as arrays); :meth:`messages` gives the same as ``(index, name, fields)`` for
+    everyone else (tests, signing, link faults).
+    """
+
+    __slots__ = ("lengths", "name", "packer", "raw", "shared", "values", "vehicles")
+
+    def __init__(self, name: str, vehicles: list[int], values: dict[str, Any],
+                 shared: bool = False) -> None:
+        self.name = name
+        self.vehicles = vehicles
+        self.values = values
+        self.shared = shared
+        self.packer = Packer.of(name)
+        self.raw, self.lengths = self.packer.pack(1 if shared else len(vehicles), values)
+
+    def payload(self, row: int) -> bytes:
+        r = 0 if self.shared else row
+        return self.raw[r, :int(self.lengths[r])].tobytes()
+
+    def messages(self) -> list[tuple[int, str, Packed]]:
+        name, packer, values = self.name, self.packer, self.values
+        if self.shared:
+            one = Packed(packer, self.payload(0), values, 0)
+            return [(i, name, one) for i in self.vehicles]
+        return [(i, name, Packed(packer, self.payload(r), values, r))
+                for r, i in enumerate(self.vehicles)]
+
+
+_OFFSETS = np.arange(300, dtype=np.intp) * 256  # beyond any MAVLink frame's 9 + 255 + 1
+
+
+def encode_batch(batch: Batch, encoders: list[Encoder]) -> list[bytes]:
+    """The frames of ``batch``, one per row in row order, from each vehicle's (unsigned)
+    encoder: headers, payloads and CRCs as arrays, per payload length (usually one)."""
+    pk = batch.packer
+    rows = len(batch.vehicles)
+    mavs = [encoders[i].mav for i in batch.vehicles]
+    seqs = [m.seq for m in mavs]
+    for m, seq in zip(mavs, seqs, strict=True):
+        m.seq = (seq + 1) & 0xFF
+    raw, lengths = batch.raw, batch.lengths
+    if batch.shared:
+        raw, lengths = np.broadcast_to(raw, (rows, pk.size)), np.repeat(lengths, rows)
+    head = np.empty((rows, 10), np.uint8)
+    head[:, 0] = 253
+    head[:, 2:4] = 0
+    head[:, 4] = seqs
+    head[:, 5] = [m.srcSystem for m in mavs]
+    head[:, 6] = [m.srcComponent for m in mavs]
+    head[:, 7] = pk.msg_lo & 0xFF
+    head[:, 8] = pk.msg_lo >> 8
+    head[:, 9] = pk.msg_hi
+    extra = pk.crc_extra[0]
+    first = int(lengths[0])
+    groups = [(first, None)] if bool((lengths == first).all()) else [
+        (int(n), np.flatnonzero(lengths == n)) for n in np.unique(lengths)]
+    frames: list[bytes] = [b""] * rows
+    for n, sel in groups:
+        table, constant = pk.crc_table(n)
+        size = 12 + n
+        frame = np.empty((rows if sel is None else sel.size, size), np.uint8)
+        frame[:, :10] = head if sel is None else head[sel]
+        frame[:, 1] = n
+        frame[:, 10:10 + n] = (raw if sel is None else raw[sel])[:, :n]
+        # table rows are 256 apart in the flat table: position j, byte b is j * 256 + b
+        covered = table.ravel()[_OFFSETS[:9 + n, None] + frame[:, 1:10 + n].T]
+        crc = np.bitwise_xor.reduce(covered, axis=0) ^ (int(table[9 + n, extra]) ^ constant)
+        frame[:, 10 + n] = crc & 0xFF
+        frame[:, 11 + n] = crc >> 8
+        data = frame.tobytes()
+        where = range(rows) if sel is None else sel.tolist()
+        for k, r in enumerate(where):
+            frames[r] = data[k * size:(k + 1) * size]
+    return frames
+
+
+def unsigned_batches() -> bool:
+    """Whether :func:`encode_batch` can run here (it needs fastcrc, as pymavlink's fast CRC)."""
+    return _CRC16 is not None
+
 
 class Encoder:
     """One vehicle's MAVLink sender state: sysid, sequence, signing."""
@@ -140,8 +351,18 @@ class Encoder:
             self.mav.signing.link_id = link_id
             shared_state(key, "fleet").register(self.mav.signing)  # above the last run's
 
-    def encode(self, name: str, fields: dict[str, Any]) -> bytes | None:
+    def encode(self, name: str, fields: Mapping[str, Any]) -> bytes | None:
         mav = self.mav
+        if type(fields) is Packed and _CRC16 is not None and not self.signed:
+            # Pre-packed payload: the header, the CRC over it, the payload and crc_extra.
+            pk = fields.packer
+            payload = fields.payload
+            seq = mav.seq
+            body = _HEADER.pack(253, len(payload), 0, 0, seq, mav.srcSystem,
+                                mav.srcComponent, pk.msg_lo, pk.msg_hi) + payload
+            crc: int = _CRC16(pk.crc_extra, _CRC16(memoryview(body)[1:], 0xFFFF))
+            mav.seq = (seq + 1) & 0xFF
+            return body + crc.to_bytes(2, "little")
         if self.signed:
             # Signing time follows the clock (pymavlink only adds 1 per frame).
             now = timestamp_now()
@@ -164,7 +385,7 @@ class Encoder:
         mav.seq = (mav.seq + 1) & 0xFF
         return data
 
-    def _fast(self, layout: _Layout, fields: dict[str, Any]) -> bytes | None:
+    def _fast(self, layout: _Layout, fields: Mapping[str, Any]) -> bytes | None:
         """The frame pymavlink would pack, or None to let pymavlink do it (and complain)."""
         try:
             names = layout.names

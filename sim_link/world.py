@@ -5,8 +5,9 @@ vehicle faults: ``world.scene``) in what the vehicles say and hear. It is what t
 runner (:mod:`sim_link.fleet`) drives and what tests can drive directly, deterministically:
 ``world.step(dt)`` advances the scene, then the autopilots' timers and the telemetry
 schedule; ``world.receive(i, msg)`` hands a decoded pymavlink message to vehicle ``i``'s
-autopilot. Everything the vehicles say accumulates in ``world.outbox`` as ``(index, name,
-fields)`` until the transport (or a test) takes it with :meth:`World.drain`.
+autopilot. Everything the vehicles say accumulates in ``world.outbox`` until the transport
+(or a test) takes it with :meth:`World.drain` (as ``(index, name, fields)``) or
+:meth:`World.drain_items` (streamed telemetry still packed per message type).
 
 Referee judgements and other notable events go to ``world.events`` (dicts ``{"t_s", "event",
 "sysid", ...}``, ``event`` a :class:`gcs_occupy.protocol.Judgement` value for judgements,
@@ -35,7 +36,8 @@ from .physics import FleetState
 from .referee import Judgement, Referee
 from .scene import FaultNotice, Notice, Scene
 from .target import Target
-from .telemetry import Builders, Outbound, Streams
+from .telemetry import Builders, Item, Outbound, Streams
+from .transport import Batch
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +73,7 @@ class World:
         self.home_alt_m = np.zeros(n)
         self.streams = Streams(n, mission.sim.telemetry_rate_hz)
         self.builders = Builders(self)
-        self.outbox: list[Outbound] = []
+        self.outbox: list[Item] = []
         self.events: list[dict[str, Any]] = []
         self.event_sinks: list[Callable[[dict[str, Any]], None]] = []
         self.counters: Counter[str] = Counter()
@@ -131,6 +133,18 @@ class World:
                                                   "chunk_seq": 0}))
 
     def drain(self) -> list[Outbound]:
+        """What the vehicles said since the last drain, as ``(index, name, fields)``."""
+        out: list[Outbound] = []
+        for item in self.drain_items():
+            if type(item) is Batch:
+                out.extend(item.messages())
+            else:
+                out.append(item)  # type: ignore[arg-type]
+        return out
+
+    def drain_items(self) -> list[Item]:
+        """The same, streamed telemetry still packed per message type (:class:`Batch`: the
+        fleet's transport encodes it without a fields dict per message)."""
         out, self.outbox = self.outbox, []
         return out
 

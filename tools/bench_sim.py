@@ -36,6 +36,7 @@ import statistics
 import sys
 import time
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from pymavlink import mavutil
 
 from sim_link.fleet import run_fleet
 from sim_link.testing import PAPER_MISSION, free_udp_ports, mission_variant
-from sim_link.transport import message_class
+from sim_link.transport import Batch, message_class
 
 PHYSICS_HZ = 50.0
 TELEMETRY_HZ = 10.0
@@ -97,7 +98,8 @@ class Sink:
     """A process reading every datagram sent to ``ports`` (so no sender sees refusals)."""
 
     def __init__(self, ports: list[int]) -> None:
-        self.ready, self.stop_ev, self.result = mp.Event(), mp.Event(), mp.Queue()
+        self.ready, self.stop_ev = mp.Event(), mp.Event()
+        self.result: Any = mp.Queue()
         self.proc = mp.Process(target=_sink, args=(ports, self.ready, self.stop_ev,
                                                    self.result), daemon=True)
 
@@ -143,7 +145,7 @@ class Captured:
 
     counts: Counter[str]
     senders: dict[str, set[int]]
-    fields: dict[tuple[int, str], dict[str, Any]]
+    fields: dict[tuple[int, str], Mapping[str, Any]]
     window_s: float = 0.0
 
 
@@ -155,20 +157,26 @@ async def fleet_window(n: int, seconds: float, shared: bool, ports: list[int],
                          speedup=1.0) as fleet:
         w = fleet.world
         await asyncio.sleep(WARM_UP_S)
-        drain = w.drain
+        drain = w.drain_items
         counting = True
+        batches: list[Batch] = []
 
         def counted_drain() -> list[Any]:
             out = drain()
             if counting:
-                for i, name, fields in out:
-                    cap.counts[name] += 1
-                    cap.senders.setdefault(name, set()).add(i)
-                    cap.fields[(i, name)] = fields
+                for item in out:
+                    if isinstance(item, Batch):
+                        cap.counts[item.name] += len(item.vehicles)
+                        batches.append(item)  # its fields are read after the window
+                    else:
+                        i, name, fields = item
+                        cap.counts[name] += 1
+                        cap.senders.setdefault(name, set()).add(i)
+                        cap.fields[(i, name)] = fields
             return out
 
-        # Counting costs the fleet nothing it would not pay: measured separately below.
-        w.drain = counted_drain  # type: ignore[method-assign]
+        # What the fleet said, counted as it goes (a few list appends per tick).
+        w.drain_items = counted_drain  # type: ignore[method-assign]
         load = os.getloadavg()[0]
         links0 = sum(ln.counters["tx_msgs"] for ln in fleet.links)
         dgrams0 = sum(ln.counters["tx_datagrams"] for ln in fleet.links)
@@ -185,23 +193,15 @@ async def fleet_window(n: int, seconds: float, shared: bool, ports: list[int],
         sim = w.t_s - t0
         msgs = sum(ln.counters["tx_msgs"] for ln in fleet.links) - links0
         dgrams = sum(ln.counters["tx_datagrams"] for ln in fleet.links) - dgrams0
-    # The counting wrapper's own cost, to take out of the fleet's figure.
-    sample = list(cap.fields.items())[:2000]
-    c0 = time.process_time()
-    scratch: Counter[str] = Counter()
-    senders: dict[str, set[int]] = {}
-    keep: dict[tuple[int, str], dict[str, Any]] = {}
-    for (i, name), fields in sample:
-        scratch[name] += 1
-        senders.setdefault(name, set()).add(i)
-        keep[(i, name)] = fields
-    per_msg_s = (time.process_time() - c0) / max(1, len(sample))
+    for batch in batches:
+        for i, name, fields in batch.messages():
+            cap.senders.setdefault(name, set()).add(i)
+            cap.fields[(i, name)] = dict(fields)
     cap.window_s = wall
     said = sum(cap.counts.values())
     if abs(said - msgs) > 0.02 * msgs:
         print(f"  (the fleet said {said} messages in its window, its links sent {msgs})")
-    return Window("fleet", max(0.0, cpu - per_msg_s * sum(cap.counts.values())), wall, msgs,
-                  dgrams, load, sim / wall), cap
+    return Window("fleet", cpu, wall, msgs, dgrams, load, sim / wall), cap
 
 
 def anchor_window(cap: Captured, sysids: list[int], seconds: float, ports: list[int]) -> Window:

@@ -1,0 +1,117 @@
+"""The fleet's packed telemetry path gives pymavlink's frames, byte for byte.
+
+Streamed telemetry leaves the world as :class:`~sim_link.transport.Batch` (one message type
+for many vehicles, payloads packed as one numpy record array) and the fleet encodes it with
+:func:`~sim_link.transport.encode_batch` (headers and X.25 CRCs as arrays). Each frame must be
+what pymavlink packs for the same fields, sequence number and ids; the same fields must come
+out of ``World.drain``, and pymavlink must parse the frames back to them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_link.testing import mission_variant
+from sim_link.transport import Batch, Encoder, Packed, encode_batch, message_class
+from sim_link.world import World
+
+
+def _world(flavour: str, gps_fault: bool) -> World:
+    w = World(mission_variant(sim={"seed": 3}), flavour=flavour, seed=3,
+              wall_epoch_s=1_700_000_000.0)
+    if gps_fault:  # GPS_RAW_INT's per-vehicle fix columns
+        w.scene.gps_bad[1] = True
+    return w
+
+
+def _pymavlink_frame(name: str, fields: dict[str, Any], sysid: int, seq: int) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mav.seq = seq
+    frame: bytes = message_class(name)(**fields).pack(mav)
+    return frame
+
+
+@pytest.mark.parametrize(("flavour", "gps_fault"), [("px4", False), ("ardupilot", True)])
+def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> None:
+    w = _world(flavour, gps_fault)
+    encoders = [Encoder(sid) for sid in w.sysids]
+    parser = mavlink.MAVLink(None)
+    seen: set[str] = set()
+    for _ in range(400):  # 8 s of mission time: every stream, take-off and turns
+        w.step()
+        for item in w.drain_items():
+            if not isinstance(item, Batch):
+                continue
+            seqs = [encoders[i].mav.seq for i in item.vehicles]
+            frames = encode_batch(item, encoders)
+            assert len(frames) == len(item.vehicles)
+            for (i, name, fields), frame, seq in zip(item.messages(), frames, seqs,
+                                                      strict=True):
+                seen.add(name)
+                assert isinstance(fields, Packed)
+                want = _pymavlink_frame(name, dict(fields), w.sysids[i], seq)
+                assert frame == want, (name, dict(fields))
+                (msg,) = parser.parse_buffer(frame) or [None]
+                assert msg is not None and msg.get_type() == name
+                assert msg.get_srcSystem() == w.sysids[i] and msg.get_seq() == seq
+                for key, value in fields.items():
+                    got = getattr(msg, key)
+                    if isinstance(value, float):
+                        assert got == pytest.approx(value, rel=1e-6, abs=1e-6) or (
+                            math.isnan(got) and math.isnan(value))
+                    elif isinstance(value, bytes):  # char fields parse as text
+                        assert got == value.decode(), (name, key)
+                    else:
+                        assert got == value, (name, key)
+            # the encoders moved on exactly one sequence number per frame
+            assert [encoders[i].mav.seq for i in item.vehicles] == [
+                (s + 1) & 0xFF for s in seqs]
+    assert {"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "VFR_HUD", "GPS_RAW_INT",
+            "ALTITUDE", "SYSTEM_TIME", "EXTENDED_SYS_STATE", "MISSION_CURRENT"} <= seen
+
+
+def test_truncated_and_mixed_lengths_and_a_shared_payload() -> None:
+    """Rows whose payloads end in zeros are truncated each to its own length (one batch,
+    several lengths), an all-zero payload keeps one byte, a shared payload is said by all."""
+    encoders = [Encoder(sid) for sid in (1, 2, 3, 4)]
+    for e, seq in zip(encoders, (0, 7, 255, 128), strict=True):
+        e.mav.seq = seq
+    values = {"time_boot_ms": np.array([0, 5, 100, 0]), "lat": np.array([0, 1, 2**31 - 1, 0]),
+              "lon": 0, "alt": np.array([0, -1, 0, 0]), "relative_alt": 0,
+              "vx": np.array([0, 0, -5, 0]), "vy": 0, "vz": 0, "hdg": np.array([0, 0, 0, 7])}
+    batch = Batch("GLOBAL_POSITION_INT", [0, 1, 2, 3], values)
+    assert batch.lengths.tolist() == [1, 16, 22, 27]
+    seqs = [e.mav.seq for e in encoders]
+    frames = encode_batch(batch, encoders)
+    for (i, name, fields), frame, seq in zip(batch.messages(), frames, seqs, strict=True):
+        assert frame == _pymavlink_frame(name, dict(fields), i + 1, seq)
+    adsb = {"ICAO_address": 0xABCDEF, "lat": 1, "lon": 2, "altitude_type": 1, "altitude": 3,
+            "heading": 4, "hor_velocity": 5, "ver_velocity": -6, "callsign": b"TGT",
+            "emitter_type": 7, "tslc": 1, "flags": 31, "squawk": 0}
+    shared = Batch("ADSB_VEHICLE", [3, 1], adsb, shared=True)
+    seqs = [encoders[i].mav.seq for i in (3, 1)]
+    for (i, name, fields), frame, seq in zip(shared.messages(), encode_batch(shared, encoders),
+                                             seqs, strict=True):
+        assert dict(fields) == adsb
+        assert frame == _pymavlink_frame(name, adsb, i + 1, seq)
+
+
+def test_packed_fields_read_like_the_dict_they_replace() -> None:
+    batch = Batch("ATTITUDE", [5, 9], {"time_boot_ms": 40, "roll": np.array([0.5, -0.25]),
+                                       "pitch": 0.0, "yaw": np.array([1.0, 2.0]),
+                                       "rollspeed": 0.0, "pitchspeed": 0.0,
+                                       "yawspeed": np.array([0.1, 0.2])})
+    (i0, _, f0), (i1, _, f1) = batch.messages()
+    assert (i0, i1) == (5, 9)
+    assert dict(f1) == {"time_boot_ms": 40, "roll": -0.25, "pitch": 0.0, "yaw": 2.0,
+                        "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.2}
+    assert type(f0["roll"]) is float and type(f0["time_boot_ms"]) is int
+    assert sorted(f0) == sorted(batch.values) and len(f0) == 7
+    # the generic encoder (signing, link faults) packs the same frame from the mapping
+    plain, packed = Encoder(6), Encoder(6)
+    assert plain.encode("ATTITUDE", dict(f0)) == packed.encode("ATTITUDE", f0)
