@@ -244,7 +244,7 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
             print(f"stopped at t={fleet.world.t_s:.1f} s; links {stats['links']}; "
                   f"faults {stats['faults']}", flush=True)
             if radar is not None:
-                print(f"radar: {radar.stats()}", flush=True)
+                print(f"radar: {json.dumps(radar.stats())}", flush=True)
     except ValueError as exc:
         raise _BadInput(str(exc)) from None
     except OSError as exc:

@@ -178,7 +178,8 @@ class Radar:
 
     async def _poll(self) -> None:
         while True:
-            self.sample(self.world.t_s)
+            if self.state == CONNECTED:  # off the air meanwhile: nothing to count as lost
+                self.sample(self.world.t_s)
             await asyncio.sleep(self.poll_s)
 
     async def _send(self, client: aiomqtt.Client) -> None:

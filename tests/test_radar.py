@@ -16,6 +16,7 @@ import contextlib
 import json
 import math
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -35,6 +36,7 @@ from gcs_occupy.tracks import RANK_EXTERNAL, RANK_SURVEILLANCE
 from sim_link import cli as sim_cli
 from sim_link.radar import CONNECTED, Radar, track_name
 from sim_link.scene import Scene
+from sim_link.testing import free_udp_ports
 from sim_link.world import World
 
 SENSOR = {"target_sigma_m": 30.0, "target_sigma_mps": 5.0, "target_rate_hz": 1.0,
@@ -321,3 +323,28 @@ def test_the_paper_mission_seen_only_by_the_radar_is_destroyed_and_repeats(
     assert stamps[-1] <= kill_t + PERIOD_S
     assert 0.7 * kill_t <= len(reports) <= kill_t + 1  # 1 Hz, 10 % lost
     assert marks[-1] >= kill_t and set(stamps) <= set(marks)
+
+
+@pytest.mark.broker
+def test_occupy_sim_free_running_publishes_the_target_without_mission_time(
+        mosquitto: Broker, tmp_path: Path) -> None:
+    mission = load_mission(PAPER_MISSION)
+    with captured(mosquitto, tmp_path / "radar.txt") as lines:
+        done = subprocess.run(
+            [sys.executable, "-m", "sim_link", str(PAPER_MISSION), "--shared", "--ports",
+             str(free_udp_ports(1)[0]), "--target-source", "radar", "--radar-mqtt",
+             mosquitto.url(), "--radar-name", "east", "--speedup", "4", "--duration", "6"],
+            capture_output=True, text=True, timeout=60)
+        time.sleep(0.2)
+        heard = lines.read_text().splitlines()
+    assert done.returncode == 0, done.stderr
+    said = [line for line in done.stdout.splitlines() if line.startswith("TARGET")]
+    assert said and "ADSB_VEHICLE" not in said[0] and "radar 'east'" in said[0], done.stdout
+    stats = json.loads(done.stdout.splitlines()[-1].removeprefix("radar: "))
+    topic = f"occupy/{mission.name}/sources/east/tracks/{track_name(mission)}"
+    bodies = [json.loads(line.split(" ", 1)[1]) for line in heard if line.startswith(topic)]
+    # 6 mission seconds at 2 Hz; free running: dated by arrival (no t_s), and no marks.
+    assert stats["dropped"] == 0 and len(bodies) == stats["published"] == stats["reports"]
+    assert 10 <= len(bodies) <= 13, bodies
+    assert all("t_s" not in b and b["speed_mps"] == mission.enemy.speed_mps for b in bodies)
+    assert not [line for line in heard if "/mark" in line]
