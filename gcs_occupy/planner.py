@@ -328,6 +328,7 @@ class Planner:
         self._pending_events: list[str] = []
         self._relative_Ts: dict[int, FloatArray] = {}
         self._gates: dict[tuple[float, float, float], FloatArray] = {}
+        self._gate_turns: dict[float, tuple[float, float, float, float]] = {}
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -818,14 +819,19 @@ class Planner:
         key = (target_v_mps, side, self.params.sector_margin_beta)
         gate = self._gates.get(key)
         if gate is None:  # the same every cycle while the target keeps its speed
-            af, e = self.mission.airframe, self.mission.enemy
-            half = self.params.sector_margin_beta * e.radar_width_rad / 2.0
-            v = float(np.mean(list(self._cruise.values())))
-            u = float(max_turn_rate(v, af.bank_max_rad))
-            radius = v / u
-            r_radar = e.side.radar_range_m
-            gate = np.array([r_radar * math.cos(half) + radius + target_v_mps * (math.pi / 2) / u,
-                             side * (r_radar * math.sin(half) + radius)])
+            beta = self.params.sector_margin_beta
+            turn = self._gate_turns.get(beta)
+            if turn is None:  # the fleet's turn and the sector edge: fixed for the mission
+                af, e = self.mission.airframe, self.mission.enemy
+                half = beta * e.radar_width_rad / 2.0
+                v = float(np.mean(list(self._cruise.values())))
+                u = float(max_turn_rate(v, af.bank_max_rad))
+                r_radar = e.side.radar_range_m
+                turn = self._gate_turns[beta] = (r_radar * math.cos(half), r_radar
+                                                 * math.sin(half), v / u, u)
+            edge_x, edge_y, radius, u = turn
+            gate = np.array([edge_x + radius + target_v_mps * (math.pi / 2) / u,
+                             side * (edge_y + radius)])
             gate.flags.writeable = False
             if len(self._gates) > 64:
                 self._gates.clear()
