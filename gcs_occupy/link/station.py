@@ -84,6 +84,7 @@ from .flavour import (
 )
 from .quality import LINK_DEGRADED, LINK_LOST, LINK_OK, LinkQuality, loss_pct
 from .transport import LinkUrl, Peer, Transport, make_transport, parse_link_url
+from .wire import FrameSplitter
 
 log = logging.getLogger(__name__)
 
@@ -380,6 +381,8 @@ class GroundStation:
             "GPS_RAW_INT": self._on_gps_raw,
             "TIMESYNC": self._on_timesync,
         }
+        # decoded in full: what a handler reads, and the referee's NAMED_VALUE_INT
+        self._splitter = FrameSplitter([*self._handlers, "NAMED_VALUE_INT"])
 
     # -- set-up -----------------------------------------------------------------------
     def _sender(self) -> Any:
@@ -673,6 +676,14 @@ class GroundStation:
         parser = self._parsers.get((id(transport), peer))
         if parser is None:
             parser = self._parsers[(id(transport), peer)] = self._parser()
+        if not parser.buf_len():  # nothing left over from an earlier datagram
+            # The plain frames directly (.wire); pymavlink from the first other one on.
+            fast, stop = self._splitter.split(data)
+            for msg in fast:
+                self._dispatch(msg, transport, peer)
+            if stop == len(data):
+                return
+            data = data[stop:]
         try:
             messages = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed frames despite robust mode
@@ -803,11 +814,14 @@ class GroundStation:
     def _on_global_position(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                             ) -> None:
         if vehicle is not None and compid == 1:
-            fresh = self.clock.now() - vehicle.velocity_t <= VELOCITY_FRESH_S
+            # Dated by arrival_s: in lockstep a step's fix is of the step's end, not of
+            # the last mark (its age would be a period too old).
+            arrived = self.clock.arrival_s()
+            fresh = arrived - vehicle.velocity_t <= VELOCITY_FRESH_S
             fix = fix_from_global(msg, vehicle.velocity_ned_mps if fresh else None)
             if fix is not None:
                 vehicle.fix = fix  # converted to the planning frame when read, in bulk
-                vehicle.fix_t = self.clock.now()
+                vehicle.fix_t = arrived
 
     def _on_local_position(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                            ) -> None:
@@ -815,7 +829,7 @@ class GroundStation:
             velocity = (float(msg.vx), float(msg.vy), float(msg.vz))
             if all(math.isfinite(v) and abs(v) < 2000.0 for v in velocity):
                 vehicle.velocity_ned_mps = velocity
-                vehicle.velocity_t = self.clock.now()
+                vehicle.velocity_t = self.clock.arrival_s()
 
     def _on_command_ack(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int) -> None:
         if vehicle is None:

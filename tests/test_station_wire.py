@@ -1,0 +1,133 @@
+"""The station's fast frame splitter (gcs_occupy.link.wire) gives what pymavlink gives.
+
+Every datagram here is parsed twice: by pymavlink alone, and by the splitter with pymavlink
+taking over where it stops (as GroundStation._receive does). The messages must agree in
+order, type, header, bytes and, for the ones decoded in full, every field.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs_occupy.link.wire import FrameSplitter, RawFrame
+
+DECODED = ["HEARTBEAT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ADSB_VEHICLE",
+           "STATUSTEXT", "NAMED_VALUE_INT", "COMMAND_ACK", "SERVO_OUTPUT_RAW"]
+
+
+def _sender(sysid: int = 3, compid: int = 1) -> Any:
+    return mavlink.MAVLink(None, sysid, compid)
+
+
+def _frames(mav: Any) -> list[bytes]:
+    """One of each kind: scalars, strings, a numeric-array message, trailing zeros, a
+    message only logged, an extension field."""
+    return [
+        mavlink.MAVLink_heartbeat_message(2, 12, 0x81, 4, 4, 3).pack(mav),
+        mavlink.MAVLink_global_position_int_message(
+            1234, 473977420, 85455940, 488000, 120000, -2200, 31000, -5, 9000).pack(mav),
+        mavlink.MAVLink_local_position_ned_message(1234, 1.5, -2.25, -120.0, 300.0, 1.0,
+                                                   0.0).pack(mav),
+        mavlink.MAVLink_adsb_vehicle_message(0xE0C2A1, 473900000, 85400000, 1, 2000000,
+                                             9000, 53000, 0, b"TGT", 7, 1, 31, 0).pack(mav),
+        mavlink.MAVLink_statustext_message(6, b"target destroyed by 2").pack(mav),
+        mavlink.MAVLink_named_value_int_message(12300, b"LS_DONE", 17).pack(mav),
+        mavlink.MAVLink_command_ack_message(176, 0, 0, 0, 255, 190).pack(mav),
+        mavlink.MAVLink_attitude_message(1234, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0).pack(mav),
+        mavlink.MAVLink_servo_output_raw_message(1, 0, *([1500] * 16)).pack(mav),
+        mavlink.MAVLink_vfr_hud_message(0.0, 0.0, 0, 0, 0.0, 0.0).pack(mav),  # all zeros
+    ]
+
+
+def _pymavlink(data: bytes) -> list[Any]:
+    parser = mavlink.MAVLink(None, 255, 190)
+    parser.robust_parsing = True
+    return parser.parse_buffer(data) or []
+
+
+def _split(data: bytes) -> tuple[list[Any], int]:
+    splitter = FrameSplitter(DECODED)
+    assert splitter.available
+    fast, stop = splitter.split(data)
+    parser = mavlink.MAVLink(None, 255, 190)
+    parser.robust_parsing = True
+    return fast + (parser.parse_buffer(data[stop:]) or []), stop
+
+
+def _same(a: Any, b: Any) -> None:
+    assert a.get_type() == b.get_type()
+    assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
+    assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (
+        b.get_srcSystem(), b.get_srcComponent(), b.get_seq())
+    ha, hb = a.get_header(), b.get_header()
+    assert (ha.msgId, ha.incompat_flags, ha.compat_flags, ha.mlen) == (
+        hb.msgId, hb.incompat_flags, hb.compat_flags, hb.mlen)
+    if not isinstance(b, RawFrame):
+        assert a.to_dict() == b.to_dict()
+        assert _attributes(a) == _attributes(b)  # the raw strings, CRC, payload too
+
+
+def _attributes(msg: Any) -> dict[str, Any]:
+    return {k: bytes(v) if isinstance(v, bytearray) else v for k, v in vars(msg).items()
+            if k != "_header"}
+
+
+def test_plain_frames_are_split_as_pymavlink_parses_them() -> None:
+    frames = _frames(_sender())
+    data = b"".join(frames)
+    ours, stop = _split(data)
+    theirs = _pymavlink(data)
+    assert stop == len(data)  # all plain: pymavlink has nothing left to do
+    assert len(ours) == len(theirs) == len(frames)
+    for a, b in zip(theirs, ours, strict=True):
+        _same(a, b)
+    kinds = {m.get_type(): isinstance(m, RawFrame) for m in ours}
+    assert not kinds["GLOBAL_POSITION_INT"] and kinds["ATTITUDE"] and kinds["VFR_HUD"]
+    done = next(m for m in ours if m.get_type() == "NAMED_VALUE_INT")
+    assert done.name == "LS_DONE" and done.value == 17 and done.time_boot_ms == 12300
+    text = next(m for m in ours if m.get_type() == "STATUSTEXT")
+    assert text.text == "target destroyed by 2"
+
+
+@pytest.mark.parametrize("spoil", ["mavlink1", "signed", "bad_crc", "garbage", "truncated",
+                                   "unknown_id"])
+def test_the_splitter_stops_at_anything_else_and_pymavlink_takes_over(spoil: str) -> None:
+    good = _frames(_sender())
+    if spoil == "mavlink1":
+        odd = mavlink.MAVLink_global_position_int_message(
+            1234, 473977420, 85455940, 488000, 120000, -2200, 31000, -5, 9000).pack(
+            _sender(), force_mavlink1=True)
+        assert odd[0] == 0xFE
+    elif spoil == "signed":
+        mav = _sender()
+        mav.signing.secret_key = bytes(range(32))
+        mav.signing.sign_outgoing = True
+        odd = _frames(mav)[1]
+    elif spoil == "bad_crc":
+        frame = bytearray(good[1])
+        frame[12] ^= 0x40
+        odd = bytes(frame)
+    elif spoil == "garbage":
+        odd = b"\x00\x11garbage\xfd"
+    elif spoil == "truncated":
+        odd = good[1][:-5]
+    else:
+        frame = bytearray(good[1])
+        frame[7:10] = (0xFFFF00).to_bytes(3, "little")
+        odd = bytes(frame)
+    data = b"".join(good[:3]) + odd + b"".join(good[3:])
+    ours, stop = _split(data)
+    assert stop == sum(len(f) for f in good[:3])  # the plain frames before it, no more
+    theirs = _pymavlink(data)
+    assert [m.get_type() for m in ours] == [m.get_type() for m in theirs]
+    for a, b in zip(theirs, ours, strict=True):
+        if a.get_type() in ("BAD_DATA", "UNKNOWN_16776960"):
+            assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
+            continue
+        _same(a, b)
