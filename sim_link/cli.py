@@ -234,12 +234,13 @@ async def _serve(args: argparse.Namespace, faults: list[Fault]) -> int:
                 task.cancel()
             if fleet.idle_exit:
                 print(f"no lockstep grant for {args.idle_exit:g} s: exiting", flush=True)
-            if args.truth:
-                truth = {"t_s": round(fleet.world.t_s, 3), "seed": fleet.world.seed,
-                         **fleet.world.scene.truth.as_dict()}
-                Path(args.truth).write_text(json.dumps(truth, indent=1) + "\n")
             if radar is not None:
                 await radar.close(radar_task)  # what is queued goes out first (1 s at most)
+            if args.truth:
+                truth = {"t_s": round(fleet.world.t_s, 3), "seed": fleet.world.seed,
+                         **fleet.world.scene.truth.as_dict(),
+                         **({"radar": radar.stats()} if radar is not None else {})}
+                Path(args.truth).write_text(json.dumps(truth, indent=1) + "\n")
             stats = fleet.stats()
             print(f"stopped at t={fleet.world.t_s:.1f} s; links {stats['links']}; "
                   f"faults {stats['faults']}", flush=True)

@@ -132,9 +132,10 @@ class Radar:
         while paused): the step's report, then the radar's own mark."""
         if t_s > self._marked_t_s + 1e-9:
             self._marked_t_s = t_s
-            self.sample(t_s)
-        self.marks += 1
-        self._queue(f"{self.prefix}/mark", {"t_s": round(t_s, 3)})
+            self.sample(t_s)  # a report the radar cannot send is counted as dropped
+        if self.state == CONNECTED:  # a mark missed is no loss: the fleet repeats it paused
+            self.marks += 1
+            self._queue(f"{self.prefix}/mark", {"t_s": round(t_s, 3)})
 
     def _queue(self, topic: str, body: dict[str, Any]) -> None:
         if self.state != CONNECTED:

@@ -303,6 +303,10 @@ def test_the_paper_mission_seen_only_by_the_radar_is_destroyed_and_repeats(
         assert sources["radar"]["lost_at_t_s"] is None
         assert report["tracks"]["rejected"] == {}
         assert report["tracks"]["target_updates"] == sources["radar"]["tracks"] > 0
+        # ... and every one it sent arrived (the fleet's count, in the referee's truth.json)
+        sent = report["referee"]["radar"]
+        assert sent["dropped"] == 0 and sent["reports"] == sources["radar"]["tracks"]
+        assert sent["marks"] >= report["mission_time_s"] / PERIOD_S
     # Lockstep: the radar's reports reached the ground station before it planned for their
     # time, so the two runs planned alike, cycle for cycle.
     assert first.cycles == second.cycles
