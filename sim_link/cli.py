@@ -157,8 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     for key, text in TARGET_REPORT_KEYS.items():
         radar.add_argument("--" + key.replace("_", "-"), dest="sim_" + key,
                            choices=TARGET_SOURCES if key == "target_source" else None,
-                           metavar=None if key == "target_source" else key.split("_")[-1]
-                           .upper(), help=text)
+                           metavar={"radar_mqtt": "URL", "radar_name": "NAME"}.get(key),
+                           help=text)
     radar.add_argument("--radar-mqtt-ca", metavar="FILE", help="CA certificate for mqtts://")
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
