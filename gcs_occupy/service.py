@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .clock import AnyClock, LockstepClock, MissionClock, settle
+from .latency import TurnRates, fleet_lead_s, max_turn_rate_rps, measured_at, predict
 from .link.convert import Track, track_from_report
 from .link.station import CommandError, GroundStation, VehicleSnapshot
 from .link.transport import LinkUrlError, parse_link_url
@@ -164,6 +165,11 @@ class Engagement:
         # planned, not yet recorded: (decision, states, snapshots, t, target)
         self._planned: tuple[Decision, list[VehicleState], dict[int, VehicleSnapshot], float,
                              TrackState | None] | None = None
+        # what a link's latency hides, predicted (latency.py): one-way latency per vehicle
+        # (TIMESYNC), their turn rates, and how long after planning the fleet flies a plan
+        self._latency_s: dict[int, float | None] = {}
+        self._turns = TurnRates()
+        self.lead_s = 0.0
 
     # -- events -----------------------------------------------------------------------
     def event(self, record: dict[str, Any]) -> None:
@@ -240,7 +246,10 @@ class Engagement:
         else:
             self.tracks.refuse(track, Rejection.UNTRUSTED_SOURCE, f"reported by {reporter}")
             return
-        self.tracks.update(track, self.clock.arrival_s(), rank=rank)
+        # dated when measured: our vehicle relays it a link's latency late
+        now = self.clock.arrival_s()
+        self.tracks.update(track, measured_at(now, self._latency_s.get(reporter)), now,
+                           rank=rank)
 
     def external_track(self, track_id: str, body: dict[str, Any],
                        source: str | None = None) -> str | None:
@@ -369,6 +378,14 @@ class Engagement:
         every = self.backend.snapshots()
         missiles = self.missiles
         lost_for_good = self._lost_for_good()  # once per cycle, not per vehicle
+        latency = self._latency_s
+        for sysid, snap in every.items():
+            if sysid in missiles:
+                latency[sysid] = snap.latency_s
+        # Each fix flown on to when the fleet flies this plan: its age plus the uplink's
+        # latency (course setpoints are increments on the heading; latency.py says why).
+        lead_s = self.lead_s = fleet_lead_s(latency.values())
+        bank_rad, turns = self.mission.airframe.bank_max_rad, self._turns
         for sysid, snap in every.items():
             if sysid not in missiles:
                 continue
@@ -376,8 +393,12 @@ class Engagement:
             p = snap.position
             if p is None:
                 continue
+            turn = turns.rate(sysid, p.t_boot_s, p.theta_rad,
+                              max_turn_rate_rps(p.v_mps, bank_rad))
+            x_m, y_m, alt_m, theta = predict(p.x_m, p.y_m, p.alt_m, p.theta_rad, p.v_mps,
+                                             p.climb_mps, turn, snap.fix_age_s + lead_s)
             states.append(VehicleState(
-                sysid, p.x_m, p.y_m, p.alt_m, p.theta_rad, p.v_mps, snap.armed,
+                sysid, x_m, y_m, alt_m, theta, p.v_mps, snap.armed,
                 snap.airborne, snap.link_ok and sysid not in lost_for_good, snap.guided,
                 missiles[sysid],
             ))
@@ -420,7 +441,7 @@ class Engagement:
         t = self.clock.now()
         states, snaps = self._vehicle_states()
         self.tracks.observe((v.x_m, v.y_m) for v in states if v.link_ok)
-        tracks = self._track_states(t)
+        tracks = self._track_states(t + self.lead_s)  # the target when the fleet flies it
         decision = self.planner.plan(states, tracks, t)
         for text in decision.events:
             self.event({"event": "planner", "t_s": round(t, 3), "text": text})

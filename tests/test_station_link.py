@@ -303,7 +303,9 @@ def test_the_paper_mission_through_twenty_percent_loss_and_150_ms_latency(tmp_pa
                                                                           ) -> None:
     """Lockstepped against the bundled fleet with 20 % loss and 150 ms latency on every link,
     both ways (the grants and marks of the control plane pass untouched): the faults are in
-    force, yet no vehicle is ever declared lost, and the run ends by its own rules."""
+    force, yet no vehicle is ever declared lost, and the mission succeeds: the target is
+    destroyed with no loss (the ground station flies each fix and the track on to when the
+    fleet flies its plan, gcs_occupy.latency; without that the target escaped)."""
     mission = mission_with_faults(tmp_path / "paper_lossy.toml", LOSSY_FAULTS, PAPER_MISSION)
     run = occupy_run(mission, tmp_path / "run", "--duration", "300", speedup="max",
                      timeout_s=180.0)
@@ -324,4 +326,6 @@ def test_the_paper_mission_through_twenty_percent_loss_and_150_ms_latency(tmp_pa
     # Every cycle saw all three vehicles live.
     live = [sorted(c["vehicles"]) for c in run.cycles]
     assert live and all(v == ["1", "2", "3"] for v in live), run.describe()
-    assert run.report["outcome"] in ("target_destroyed", "target_escaped"), run.describe()
+    assert run.report["outcome"] == "target_destroyed", run.describe()
+    assert any(r["hit"] for r in run.report["releases"]), run.describe()
+    assert run.report["referee"]["kill_t_s"] is not None, run.describe()
