@@ -315,8 +315,10 @@ class FleetState:
             w_cross = west[1] * np.cos(desired) - west[0] * np.sin(desired)
             desired = desired - np.arcsin(np.clip(w_cross / v_eff, -1.0, 1.0))
         # wrap_pi(desired - theta), inlined.
+        # (np.mod's result is a fresh array: its wrap fixed and pi taken off in place)
         error = np.mod(desired - theta + np.pi, TWO_PI)
-        error = np.where(error >= TWO_PI, 0.0, error) - np.pi
+        np.copyto(error, 0.0, where=error >= TWO_PI)
+        error -= np.pi
         u = u_ff + np.minimum(np.maximum(error / self.nav_tau_s, -u_max), u_max)
         straight = present & {TAKEOFF, LAND, IDLE}
         if straight:
@@ -338,10 +340,11 @@ class FleetState:
         dv_max = uamax * dt_s
         new_v = np.minimum(np.maximum(
             uv + np.minimum(np.maximum(usc - uv, -dv_max), dv_max), uvmin), uvmax)
-        new_x = ux + dt_s * uv * np.cos(uth)
-        new_y = uy + dt_s * uv * np.sin(uth)
+        step_m = dt_s * uv
+        new_x = ux + step_m * np.cos(uth)
+        new_y = uy + step_m * np.sin(uth)
         new_theta = np.mod(uth + dt_s * uu, TWO_PI)
-        new_theta = np.where(new_theta >= TWO_PI, 0.0, new_theta)
+        np.copyto(new_theta, 0.0, where=new_theta >= TWO_PI)
         wind = self.wind_xy_mps
         if wind is not None:
             new_x = new_x + dt_s * wind[:, 0]
