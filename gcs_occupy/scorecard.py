@@ -122,8 +122,8 @@ def _min_separation_sweep(p: FloatArray) -> float | None:
     """:func:`min_separation_m` of a large fleet without its n x n matrix (254 UAVs: 50x
     cheaper, the same value bit for bit: the same squared distances, fewer of them).
 
-    Sorted along the wider axis, UAV ``j`` is paired with the next ``k`` (window views, one
-    array op per axis for all); the gaps along the axis only grow with the offset, so once
+    Sorted along the wider axis, UAV ``j`` is paired with the next ``k`` (a strided view, one
+    array op for all); the gaps along the axis only grow with the offset, so once
     the smallest gap at offset ``k + 1`` squared reaches the best squared distance no later
     pair can beat it, else ``k`` doubles. None beyond :data:`_SWEEP_OFFSETS` (a fleet
     bunched along both axes): the caller computes the matrix instead.
@@ -136,12 +136,14 @@ def _min_separation_sweep(p: FloatArray) -> float | None:
     k = 16
     while True:
         k = min(k, n - 1)
-        # per axis (n, k): UAV j's next k partners, past the end an infinitely far one
-        far = np.full((3, k), np.inf)
-        padded = np.concatenate((q, far), axis=1)
-        dx, dy, dz = (np.lib.stride_tricks.sliding_window_view(padded[c], k + 1)[:n, 1:]
-                      - q[c, :, None] for c in range(3))
-        best = float((dx * dx + dy * dy + dz * dz).min())
+        # (3, n, k): UAV j's next k partners per axis, past the end an infinitely far one
+        padded = np.concatenate((q, np.full((3, k), np.inf)), axis=1)
+        row, item = padded.strides
+        ahead = np.lib.stride_tricks.as_strided(padded[:, 1:], (3, n, k), (row, item, item),
+                                                writeable=False)
+        d = ahead - q[:, :, None]
+        d *= d
+        best = float((d[0] + d[1] + d[2]).min())
         if k == n - 1:
             return math.sqrt(best)
         gap = float((along[k + 1:] - along[:-(k + 1)]).min())

@@ -52,10 +52,12 @@ from gcs_occupy.protocol import (
 from .transport import (
     Batch,
     Encoder,
+    EncoderSet,
     Link,
     TcpLink,
     UdpLink,
     encode_batch,
+    encode_batch_into,
     signing_key,
     unsigned_batches,
 )
@@ -132,7 +134,7 @@ class FleetRunner:
         self.speedup = math.inf if speedup <= 0 else speedup
         self.clock = clock
         self.key = signing_key(signing_key_text) if signing_key_text else None
-        self.encoders = [Encoder(sid, self.key) for sid in world.sysids]
+        self.encoders = EncoderSet(world.sysids, self.key)
         self.links: list[Link] = []
         self.link_of: list[Link] = []
         self.endpoints: list[Endpoint] = []
@@ -259,10 +261,15 @@ class FleetRunner:
             encoders = self.encoders
             link_of = self.link_of
             sysids = w.sysids
+            one_link = self.links[0] if len(self.links) == 1 else None
             for item in out:
                 if isinstance(item, Batch):
+                    if one_link is not None:  # shared port: the frames in runs
+                        encode_batch_into(item, encoders, one_link)
+                        used[one_link] = None
+                        continue
                     for i, packed in zip(item.vehicles, encode_batch(item, encoders),
-                                        strict=True):
+                                         strict=True):
                         ln = link_of[i]
                         ln.send_frame(packed)
                         used[ln] = None

@@ -156,7 +156,7 @@ def _clip_int(values: np.ndarray, lo: int, hi: int) -> np.ndarray:
 def _emit(name: str, idx: np.ndarray, values: dict[str, Any], out: list[Item]) -> None:
     """Message ``name`` for vehicles ``idx``: ``values`` maps each field to a column (one
     value per vehicle) or to one value for all; packed at once (:class:`Batch`)."""
-    out.append(Batch(name, idx.tolist(), values))
+    out.append(Batch(name, idx, values))
 
 
 class VehicleFields(Protocol):
@@ -359,4 +359,4 @@ class Builders:
         seen = seen[self._adsb_seq[seen] < seq]  # each report forwarded once per vehicle
         self._adsb_seq[seen] = seq
         if seen.size:
-            out.append(Batch("ADSB_VEHICLE", seen.tolist(), fields, shared=True))
+            out.append(Batch("ADSB_VEHICLE", seen, fields, shared=True))

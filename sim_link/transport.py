@@ -34,8 +34,8 @@ import socket
 import struct
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping
-from typing import Any
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any, overload
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -44,8 +44,8 @@ from gcs_occupy.signing import SignatureCheck, shared_state, signing_key, timest
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Batch", "Encoder", "Link", "Packed", "Packer", "Receiver", "TcpLink", "UdpLink",
-           "encode_batch", "signing_key", "unsigned_batches"]
+__all__ = ["Batch", "Encoder", "EncoderSet", "Link", "Packed", "Packer", "Receiver", "TcpLink",
+           "UdpLink", "encode_batch", "encode_batch_into", "signing_key", "unsigned_batches"]
 
 MAX_DATAGRAM = 1200
 PEER_IDLE_S = 30.0
@@ -253,23 +253,25 @@ class Packed(Mapping[str, Any]):
 class Batch:
     """One message type said by several vehicles at once, packed in one go.
 
-    ``vehicles``: the fleet indices (row ``r`` is vehicle ``vehicles[r]``); ``values``:
+    ``index``: the fleet indices (row ``r`` is vehicle ``index[r]``; ``vehicles`` the same as
+    a list); ``values``:
     field -> column (one value per row) or one value for every row; with ``shared`` one
     payload said by all. The fleet encodes a batch with :func:`encode_batch` (headers and
     CRCs as arrays); :meth:`messages` gives the same as ``(index, name, fields)`` for
     everyone else (tests, signing, link faults).
     """
 
-    __slots__ = ("lengths", "name", "packer", "raw", "shared", "values", "vehicles")
+    __slots__ = ("index", "lengths", "name", "packer", "raw", "shared", "values", "vehicles")
 
-    def __init__(self, name: str, vehicles: list[int], values: dict[str, Any],
+    def __init__(self, name: str, index: np.ndarray, values: dict[str, Any],
                  shared: bool = False) -> None:
         self.name = name
-        self.vehicles = vehicles
+        self.index = index
+        self.vehicles: list[int] = index.tolist()
         self.values = values
         self.shared = shared
         self.packer = Packer.of(name)
-        self.raw, self.lengths = self.packer.pack(1 if shared else len(vehicles), values)
+        self.raw, self.lengths = self.packer.pack(1 if shared else index.size, values)
 
     def payload(self, row: int) -> bytes:
         r = 0 if self.shared else row
@@ -287,15 +289,15 @@ class Batch:
 _OFFSETS = np.arange(300, dtype=np.intp) * 256  # beyond any MAVLink frame's 9 + 255 + 1
 
 
-def encode_batch(batch: Batch, encoders: list[Encoder]) -> list[bytes]:
-    """The frames of ``batch``, one per row in row order, from each vehicle's (unsigned)
-    encoder: headers, payloads and CRCs as arrays, per payload length (usually one)."""
+def _encode_groups(batch: Batch, encoders: EncoderSet
+                   ) -> list[tuple[bytes, int, np.ndarray | None]]:
+    """The frames of ``batch`` as ``(data, frame_size, rows)`` per payload length (usually
+    one group, ``rows`` None: every row in order), each group's frames back to back."""
     pk = batch.packer
-    rows = len(batch.vehicles)
-    mavs = [encoders[i].mav for i in batch.vehicles]
-    seqs = [m.seq for m in mavs]
-    for m, seq in zip(mavs, seqs, strict=True):
-        m.seq = (seq + 1) & 0xFF
+    index = batch.index
+    rows = index.size
+    seqs = encoders.seq[index]
+    encoders.seq[index] = seqs + np.uint8(1)  # one sequence number per frame, mod 256
     raw, lengths = batch.raw, batch.lengths
     if batch.shared:
         raw, lengths = np.broadcast_to(raw, (rows, pk.size)), np.repeat(lengths, rows)
@@ -303,16 +305,17 @@ def encode_batch(batch: Batch, encoders: list[Encoder]) -> list[bytes]:
     head[:, 0] = 253
     head[:, 2:4] = 0
     head[:, 4] = seqs
-    head[:, 5] = [m.srcSystem for m in mavs]
-    head[:, 6] = [m.srcComponent for m in mavs]
+    head[:, 5] = encoders.sysid[index]
+    head[:, 6] = encoders.compid[index]
     head[:, 7] = pk.msg_lo & 0xFF
     head[:, 8] = pk.msg_lo >> 8
     head[:, 9] = pk.msg_hi
     extra = pk.crc_extra[0]
     first = int(lengths[0])
-    groups = [(first, None)] if bool((lengths == first).all()) else [
-        (int(n), np.flatnonzero(lengths == n)) for n in np.unique(lengths)]
-    frames: list[bytes] = [b""] * rows
+    groups: list[tuple[int, np.ndarray | None]] = (
+        [(first, None)] if bool((lengths == first).all()) else
+        [(int(n), np.flatnonzero(lengths == n)) for n in np.unique(lengths)])
+    out = []
     for n, sel in groups:
         table, constant = pk.crc_table(n)
         size = 12 + n
@@ -325,11 +328,26 @@ def encode_batch(batch: Batch, encoders: list[Encoder]) -> list[bytes]:
         crc = np.bitwise_xor.reduce(covered, axis=0) ^ (int(table[9 + n, extra]) ^ constant)
         frame[:, 10 + n] = crc & 0xFF
         frame[:, 11 + n] = crc >> 8
-        data = frame.tobytes()
+        out.append((frame.tobytes(), size, sel))
+    return out
+
+
+def encode_batch(batch: Batch, encoders: EncoderSet) -> list[bytes]:
+    """The frames of ``batch``, one per row in row order, from each vehicle's (unsigned)
+    encoder: headers, payloads and X.25 CRCs as arrays, per payload length."""
+    rows = batch.index.size
+    frames: list[bytes] = [b""] * rows
+    for data, size, sel in _encode_groups(batch, encoders):
         where = range(rows) if sel is None else sel.tolist()
         for k, r in enumerate(where):
             frames[r] = data[k * size:(k + 1) * size]
     return frames
+
+
+def encode_batch_into(batch: Batch, encoders: EncoderSet, link: Link) -> None:
+    """The same frames, all to one link (a shared port) without cutting them apart."""
+    for data, size, _ in _encode_groups(batch, encoders):
+        link.send_blob(data, size)
 
 
 def unsigned_batches() -> bool:
@@ -337,12 +355,31 @@ def unsigned_batches() -> bool:
     return _CRC16 is not None
 
 
+class _SharedSeqMAVLink(mavlink.MAVLink):  # type: ignore[misc]
+    """pymavlink's MAVLink whose sequence number is one cell of an :class:`EncoderSet`'s
+    array (so a batch advances many vehicles' at once; pymavlink reads it as before)."""
+
+    def __init__(self, seqs: np.ndarray, k: int, sysid: int, compid: int) -> None:
+        self._seqs = seqs
+        self._k = k
+        super().__init__(_NULL, srcSystem=sysid, srcComponent=compid)
+
+    @property
+    def seq(self) -> int:
+        return int(self._seqs[self._k])
+
+    @seq.setter
+    def seq(self, value: int) -> None:
+        self._seqs[self._k] = value & 0xFF
+
+
 class Encoder:
     """One vehicle's MAVLink sender state: sysid, sequence, signing."""
 
     def __init__(self, sysid: int, key: bytes | None = None, link_id: int = 0,
-                 compid: int = 1) -> None:
-        self.mav = mavlink.MAVLink(_NULL, srcSystem=sysid, srcComponent=compid)
+                 compid: int = 1, mav: Any = None) -> None:
+        self.mav = (mavlink.MAVLink(_NULL, srcSystem=sysid, srcComponent=compid)
+                    if mav is None else mav)
         self.errors = 0
         self.signed = key is not None
         if key is not None:
@@ -409,6 +446,32 @@ class Encoder:
         assert _CRC16 is not None
         crc: int = _CRC16(body[1:] + layout.crc_extra, 0xFFFF)
         return body + crc.to_bytes(2, "little")
+
+
+class EncoderSet(Sequence[Encoder]):
+    """The fleet's encoders, one per vehicle (``encoders[i]``), with their sequence numbers,
+    system and component ids also as arrays for :func:`encode_batch`."""
+
+    def __init__(self, sysids: Sequence[int], key: bytes | None = None,
+                 compid: int = 1) -> None:
+        n = len(sysids)
+        self.seq = np.zeros(n, np.uint8)
+        self.sysid = np.array(sysids, np.uint8)
+        self.compid = np.full(n, compid, np.uint8)
+        self._items = [Encoder(sid, key, compid=compid,
+                               mav=_SharedSeqMAVLink(self.seq, k, sid, compid))
+                       for k, sid in enumerate(sysids)]
+
+    @overload
+    def __getitem__(self, i: int) -> Encoder: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[Encoder]: ...
+
+    def __getitem__(self, i: int | slice) -> Encoder | list[Encoder]:
+        return self._items[i]
+
+    def __len__(self) -> int:
+        return len(self._items)
 
 
 class Receiver:
@@ -544,6 +607,11 @@ class Link:
     def send_frame(self, frame: bytes) -> None:
         raise NotImplementedError
 
+    def send_blob(self, data: bytes, frame_size: int) -> None:
+        """Frames of ``frame_size`` bytes each, back to back in ``data``."""
+        for pos in range(0, len(data), frame_size):
+            self.send_frame(data[pos:pos + frame_size])
+
     def flush(self) -> None:
         raise NotImplementedError
 
@@ -643,6 +711,23 @@ class UdpLink(Link):
             if buf and len(buf) + len(frame) > MAX_DATAGRAM:
                 batcher.flush()
             buf += frame
+
+    def send_blob(self, data: bytes, frame_size: int) -> None:
+        # send_frame per frame, as whole runs of frames per datagram
+        self.counters["tx_msgs"] += len(data) // frame_size
+        view = memoryview(data)
+        for batcher in self.peers.values():
+            buf = batcher.buf
+            pos, end = 0, len(data)
+            while pos < end:
+                room = (MAX_DATAGRAM - len(buf)) // frame_size * frame_size
+                if room <= 0:
+                    if buf:
+                        batcher.flush()
+                        continue
+                    room = frame_size  # a frame bigger than a datagram goes alone
+                buf += view[pos:pos + room]
+                pos += room
 
     def flush(self) -> None:
         for batcher in self.peers.values():

@@ -17,7 +17,18 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_link.testing import mission_variant
-from sim_link.transport import Batch, Encoder, Packed, encode_batch, message_class
+from sim_link.transport import (
+    MAX_DATAGRAM,
+    Batch,
+    DatagramBatcher,
+    Encoder,
+    EncoderSet,
+    Packed,
+    UdpLink,
+    encode_batch,
+    encode_batch_into,
+    message_class,
+)
 from sim_link.world import World
 
 
@@ -39,7 +50,7 @@ def _pymavlink_frame(name: str, fields: dict[str, Any], sysid: int, seq: int) ->
 @pytest.mark.parametrize(("flavour", "gps_fault"), [("px4", False), ("ardupilot", True)])
 def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> None:
     w = _world(flavour, gps_fault)
-    encoders = [Encoder(sid) for sid in w.sysids]
+    encoders = EncoderSet(w.sysids)
     parser = mavlink.MAVLink(None)
     seen: set[str] = set()
     for _ in range(400):  # 8 s of mission time: every stream, take-off and turns
@@ -78,13 +89,13 @@ def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> No
 def test_truncated_and_mixed_lengths_and_a_shared_payload() -> None:
     """Rows whose payloads end in zeros are truncated each to its own length (one batch,
     several lengths), an all-zero payload keeps one byte, a shared payload is said by all."""
-    encoders = [Encoder(sid) for sid in (1, 2, 3, 4)]
+    encoders = EncoderSet([1, 2, 3, 4])
     for e, seq in zip(encoders, (0, 7, 255, 128), strict=True):
         e.mav.seq = seq
     values = {"time_boot_ms": np.array([0, 5, 100, 0]), "lat": np.array([0, 1, 2**31 - 1, 0]),
               "lon": 0, "alt": np.array([0, -1, 0, 0]), "relative_alt": 0,
               "vx": np.array([0, 0, -5, 0]), "vy": 0, "vz": 0, "hdg": np.array([0, 0, 0, 7])}
-    batch = Batch("GLOBAL_POSITION_INT", [0, 1, 2, 3], values)
+    batch = Batch("GLOBAL_POSITION_INT", np.arange(4), values)
     assert batch.lengths.tolist() == [1, 16, 22, 27]
     seqs = [e.mav.seq for e in encoders]
     frames = encode_batch(batch, encoders)
@@ -93,7 +104,7 @@ def test_truncated_and_mixed_lengths_and_a_shared_payload() -> None:
     adsb = {"ICAO_address": 0xABCDEF, "lat": 1, "lon": 2, "altitude_type": 1, "altitude": 3,
             "heading": 4, "hor_velocity": 5, "ver_velocity": -6, "callsign": b"TGT",
             "emitter_type": 7, "tslc": 1, "flags": 31, "squawk": 0}
-    shared = Batch("ADSB_VEHICLE", [3, 1], adsb, shared=True)
+    shared = Batch("ADSB_VEHICLE", np.array([3, 1]), adsb, shared=True)
     seqs = [encoders[i].mav.seq for i in (3, 1)]
     for (i, name, fields), frame, seq in zip(shared.messages(), encode_batch(shared, encoders),
                                              seqs, strict=True):
@@ -102,7 +113,7 @@ def test_truncated_and_mixed_lengths_and_a_shared_payload() -> None:
 
 
 def test_packed_fields_read_like_the_dict_they_replace() -> None:
-    batch = Batch("ATTITUDE", [5, 9], {"time_boot_ms": 40, "roll": np.array([0.5, -0.25]),
+    batch = Batch("ATTITUDE", np.array([5, 9]), {"time_boot_ms": 40, "roll": np.array([0.5, -0.25]),
                                        "pitch": 0.0, "yaw": np.array([1.0, 2.0]),
                                        "rollspeed": 0.0, "pitchspeed": 0.0,
                                        "yawspeed": np.array([0.1, 0.2])})
@@ -115,3 +126,44 @@ def test_packed_fields_read_like_the_dict_they_replace() -> None:
     # the generic encoder (signing, link faults) packs the same frame from the mapping
     plain, packed = Encoder(6), Encoder(6)
     assert plain.encode("ATTITUDE", dict(f0)) == packed.encode("ATTITUDE", f0)
+
+
+def test_a_shared_port_gets_the_same_datagrams_from_runs_of_frames() -> None:
+    """``encode_batch_into`` (a shared port: runs of frames, no cutting apart) gives the
+    datagrams that ``send_frame`` per frame gives, split at frame boundaries."""
+    n = 120  # 120 frames of 40 bytes: several datagrams of at most MAX_DATAGRAM
+    values = {"time_boot_ms": 1000, "lat": np.arange(n) + 1, "lon": 2, "alt": 3,
+              "relative_alt": 4, "vx": 5, "vy": 6, "vz": 7, "hdg": 8}
+    batch = Batch("GLOBAL_POSITION_INT", np.arange(n), values)
+    sent: dict[str, list[bytes]] = {"frames": [], "runs": []}
+    links = {}
+    for how in sent:
+        link = UdpLink(list(range(n)), list(range(1, n + 1)), "127.0.0.1", 9, lambda i, m: None,
+                       None)
+        link.peers[("127.0.0.1", 9)] = DatagramBatcher(sent[how].append)
+        link.send_frame(b"\xfd" + bytes(30))  # a datagram already part full
+        links[how] = link
+    for frame in encode_batch(batch, EncoderSet(range(1, n + 1))):
+        links["frames"].send_frame(frame)
+    encode_batch_into(batch, EncoderSet(range(1, n + 1)), links["runs"])
+    for link in links.values():
+        link.flush()
+    assert sent["runs"] == sent["frames"] and len(sent["runs"]) > 3
+    assert all(len(d) <= MAX_DATAGRAM for d in sent["runs"])
+    assert links["runs"].counters["tx_msgs"] == links["frames"].counters["tx_msgs"] == n + 1
+
+
+def test_sequence_numbers_are_shared_by_both_paths() -> None:
+    """A vehicle's per-message frames (pymavlink path) and its batched frames use one
+    sequence counter, wrapping at 256."""
+    encoders = EncoderSet([7, 8])
+    encoders[0].mav.seq = 254
+    hb = {"type": 1, "autopilot": 12, "base_mode": 0, "custom_mode": 0, "system_status": 3,
+          "mavlink_version": 3}
+    first = encoders[0].encode("HEARTBEAT", hb)
+    values = {"vtol_state": 0, "landed_state": np.array([1, 2])}
+    frames = encode_batch(Batch("EXTENDED_SYS_STATE", np.arange(2), values), encoders)
+    last = encoders[0].encode("HEARTBEAT", hb)
+    assert first is not None and last is not None
+    assert [first[4], frames[0][4], last[4], frames[1][4]] == [254, 255, 0, 0]
+    assert encoders[0].mav.seq == 1 and encoders[1].mav.seq == 1
