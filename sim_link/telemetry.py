@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from itertools import repeat
 from typing import Any, Protocol
 
 import numpy as np
@@ -227,12 +228,27 @@ class Builders:
 
     def b_per_vehicle(self, name: str, method: str, idx: np.ndarray, out: list[Item]
                       ) -> None:
-        """A message whose fields each vehicle's autopilot builds (None: nothing to send)."""
+        """A message whose fields each vehicle's autopilot builds (None: nothing to send);
+        packed as one batch when every vehicle gave the same fields, each value kept as the
+        autopilot gave it (lists as columns)."""
         autopilots = self.world.autopilots
+        rows: list[int] = []
+        given: list[Mapping[str, Any]] = []
         for i in idx.tolist():
             fields = getattr(autopilots[i], method)()
             if fields is not None:
-                out.append((i, name, fields))
+                rows.append(i)
+                given.append(fields)
+        if len(rows) > 1:
+            keys = given[0].keys()
+            if all(f.keys() == keys for f in given):
+                try:
+                    out.append(Batch(name, np.array(rows), {k: [f[k] for f in given]
+                                                            for k in keys}))
+                    return
+                except (TypeError, ValueError, OverflowError):
+                    pass  # a value numpy cannot pack as pymavlink would: one by one
+        out.extend(zip(rows, repeat(name), given))
 
     def b_mission_current(self, idx: np.ndarray, out: list[Item]) -> None:
         _emit("MISSION_CURRENT", idx, {"seq": 0, "total": 0, "mission_state": 1,

@@ -176,8 +176,9 @@ class Packer:
     def pack(self, rows: int, values: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """``rows`` payloads as a ``(rows, size)`` byte array and each one's MAVLink 2
         length (trailing zero bytes dropped, at least one kept); ``values``: field -> array
-        of ``rows`` values or one value for every row; fields not given take the
-        constructor's defaults (extensions)."""
+        or list of ``rows`` values or one value for every row; fields not given take the
+        constructor's defaults (extensions). A value numpy cannot store in the field raises
+        (TypeError, ValueError; OverflowError for a Python int out of range)."""
         rec = np.zeros(rows, self.dtype)
         for k, v in values.items():
             rec[k] = v
@@ -220,7 +221,8 @@ class Packed(Mapping[str, Any]):
     """One vehicle's message of a packed batch: its payload bytes, and its fields as a
     read-only mapping (the keys its builder gave; what tests, signing and pymavlink read).
 
-    ``columns`` is the batch's field -> column (or shared value) dict, ``row`` this
+    ``columns`` is the batch's field -> column (array or list: one value per row) or shared
+    value dict, ``row`` this
     vehicle's row in it; the payload was packed for the whole batch by :meth:`Packer.pack`,
     so :meth:`Encoder.encode` only adds the header and the CRC.
     """
@@ -236,7 +238,7 @@ class Packed(Mapping[str, Any]):
 
     def __getitem__(self, key: str) -> Any:
         v = self.columns[key]
-        if isinstance(v, np.ndarray):
+        if isinstance(v, np.ndarray | list):
             v = v[self.row]
         return v.item() if isinstance(v, np.generic) else v
 

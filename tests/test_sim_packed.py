@@ -83,7 +83,9 @@ def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> No
             assert [encoders[i].mav.seq for i in item.vehicles] == [
                 (s + 1) & 0xFF for s in seqs]
     assert {"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "VFR_HUD", "GPS_RAW_INT",
-            "ALTITUDE", "SYSTEM_TIME", "EXTENDED_SYS_STATE", "MISSION_CURRENT"} <= seen
+            "ALTITUDE", "SYSTEM_TIME", "EXTENDED_SYS_STATE", "MISSION_CURRENT",
+            # built per vehicle by the autopilots, packed together (arrays included)
+            "HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "HOME_POSITION"} <= seen
 
 
 def test_truncated_and_mixed_lengths_and_a_shared_payload() -> None:
