@@ -4,6 +4,13 @@ The run publishes a :class:`~gcs_occupy.runview.Snapshot` every cycle (a referen
 no work); a separate task renders it at ``refresh_hz`` (4 Hz by default). Rendering never
 runs inside the planning cycle, so a slow terminal cannot slow the loop. Below 100 columns
 the layout is compact: fewer columns, no points, a shorter events pane.
+
+Trust is on the screen, not only in the report: each vehicle's link says ``deg`` (sequence
+gaps show loss) or ``lost`` (silent) beside the age of its last frame, with its loss and
+latency (wide layout); the ``trust`` pane gives what was refused or dropped, by whom: tracks
+rejected by reason, evicted and expired; sysid conflicts, stray ACKs, marks and judgements
+refused, unsigned and badly signed frames, peers and TCP writes dropped; the bus's drops.
+Nonzero counts stand out; the compact layout shows only those.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Awaitable, Callable
+from typing import Any
 
 from rich import box
 from rich.console import Console, Group, RenderableType
@@ -19,6 +27,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from .link.station import VehicleSnapshot
 from .operator import compass_deg, relative_capability_T
 from .runview import Snapshot
 
@@ -29,7 +38,9 @@ _EVENT_KINDS = {"planner", "release", "release_judged", "release_failed", "link_
                 "link_regained", "vehicle_discovered", "statustext", "bus", "engage_failed",
                 "operator_command", "takeoff", "vehicles_missing", "judgement", "speedup_lowered",
                 "guidance_lost", "sysid_conflict", "link_degraded", "link_recovered",
-                "gps_health"}
+                "gps_health", "track_rejected", "track_table_full",
+                "track_rejections_suppressed", "command_failed", "command_timeout",
+                "unsupported_vehicle", "unknown_vehicles_ignored"}
 
 
 def p_style(p: float, release: float) -> str:
@@ -57,6 +68,78 @@ def _table(title: str, wide: bool) -> Table:
 
 
 _LINK_STYLE = {"ok": "green", "degraded": "yellow", "lost": "bold red"}
+_LINK_WORD = {"degraded": " deg", "lost": " lost"}
+
+# The trust pane: per group (the snapshot's ``trust`` keys), the counters shown and their
+# labels, in order; counters a group has beyond these are shown under their own names.
+_TRUST_LABELS: dict[str, dict[str, str]] = {
+    "tracks": {"evicted": "evicted", "expired": "expired", "foreign_admitted": "foreign"},
+    "link": {
+        "sysid_conflicts": "sysid conflicts", "sysid_conflict_msgs": "conflicting msgs",
+        "acks_not_for_us": "ACKs not for us", "marks_rejected": "marks refused",
+        "referee_rejected": "judgements refused", "bad_frames": "bad frames",
+        "handler_errors": "handler errors", "signing_unsigned_rejected": "unsigned",
+        "signing_bad_signature_rejected": "bad signature", "signing_replay_rejected": "replay",
+        "signing_stale_rejected": "stale signed", "peers_evicted": "peers evicted",
+        "peers_expired": "peers expired", "tx_dropped_full": "TCP writes dropped",
+        "setpoints_failed": "setpoints failed"},
+    "bus": {"inbox_dropped": "inbox dropped", "commands_dropped": "commands dropped",
+            "tracks_rejected": "tracks refused", "dropped": "outbox dropped"},
+}
+_TRUST_INFO = {"signed_ok", "parsers", "cap", "held", "target_id", "target_updates",
+               "foreign_updates", "superseded", "published", "reconnects", "received",
+               "tracks_received", "state", "sources"}
+"""Figures that are not refusals nor drops (the report keeps them)."""
+
+
+def trust_items(trust: dict[str, dict[str, Any]]) -> list[tuple[str, list[tuple[str, int]]]]:
+    """The trust pane's content: per group, ``(label, count)`` of every refusal and drop
+    counter (the track table's rejections one per reason, ``rejected`` when none)."""
+    out = []
+    for group in sorted(trust, key=lambda g: (list(_TRUST_LABELS).index(g)
+                                              if g in _TRUST_LABELS else 99, g)):
+        counters, labels = trust[group], _TRUST_LABELS.get(group, {})
+        items: list[tuple[str, int]] = []
+        if group == "tracks":
+            rejected = counters.get("rejected") or {}
+            items += [(f"rejected {reason}", int(n)) for reason, n in sorted(rejected.items())]
+            if not rejected:
+                items.append(("rejected", 0))
+        names = [k for k in labels if k in counters] + sorted(
+            k for k in counters if k not in labels and k not in _TRUST_INFO and k != "rejected")
+        items += [(labels.get(k, k.replace("_", " ")), int(counters[k])) for k in names
+                  if isinstance(counters[k], int | float) and not isinstance(counters[k], bool)]
+        if items:
+            out.append((group, items))
+    return out
+
+
+def _trust_text(trust: dict[str, dict[str, Any]], wide: bool) -> Text:
+    """One line per group; nonzero counts in amber; compact: only those."""
+    text = Text()
+    for group, items in trust_items(trust):
+        shown = items if wide else [(k, n) for k, n in items if n]
+        if not shown:
+            continue
+        if text:
+            text.append("\n")
+        text.append(f"{group}: ", style="bold")
+        for k, (label, n) in enumerate(shown):
+            text.append((", " if k else "") + f"{label} ")
+            text.append(str(n), style="yellow" if n else "dim")
+    if not text:
+        text.append("nothing refused or dropped", style="dim")
+    return text
+
+
+def _loss(v: VehicleSnapshot) -> Text:
+    if v.loss_pct is None:
+        return Text("—", style="dim")
+    return Text(f"{v.loss_pct:.0f}%", style=_LINK_STYLE.get(v.link_quality, "red"))
+
+
+def _latency(v: VehicleSnapshot) -> str:
+    return "—" if v.latency_s is None else f"{1000.0 * v.latency_s:.0f}ms"
 
 def render(snapshot: Snapshot, width: int) -> RenderableType:
     """The whole dashboard for one snapshot, laid out for ``width`` columns."""
@@ -76,12 +159,13 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
         banner.append(f"  fleet threat {fleet_threat:.2f}")
 
     vehicles = _table("vehicles", wide)
-    cols = ["id", "flavour", "mode", "arm", "link", "pos km", "alt", "v", "hdg", "role", "sp"]
+    cols = ["id", "flavour", "mode", "arm", "link", "loss", "lat", "pos km", "alt", "v", "hdg",
+            "role", "sp"]
     if not wide:
         cols = ["id", "mode", "link", "pos km", "v", "role"]
     for col in cols:
         vehicles.add_column(col, no_wrap=True, justify="right" if col in (
-            "alt", "v", "hdg", "link", "sp") else "left")
+            "alt", "v", "hdg", "link", "loss", "lat", "sp") else "left")
     roles = {u.sysid: u.role for u in d.uavs} if d else {}
     for sysid, v in sorted(snapshot.vehicles.items()):
         p = v.position
@@ -92,9 +176,12 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
         cells = {
             "id": str(sysid), "flavour": v.flavour, "mode": v.mode[:9 if wide else 8],
             "arm": "A" if v.armed else "-",
-            # age of the last frame; amber when the link loses frames, red when lost
-            "link": Text(f"{v.link_age_s:.1f}s", style=_LINK_STYLE.get(v.link_quality, "red"))
+            # age of the last frame, and deg / lost: amber when the link loses frames, red
+            # when it is silent (a degraded link is not a lost one)
+            "link": Text(f"{v.link_age_s:.1f}s{_LINK_WORD.get(v.link_quality, '')}",
+                         style=_LINK_STYLE.get(v.link_quality, "red"))
             if math.isfinite(v.link_age_s) else Text("—", style="red"),
+            "loss": _loss(v), "lat": _latency(v),
             "pos km": "—" if p is None else f"{p.x_m / 1000:.1f},{p.y_m / 1000:.1f}",
             "alt": "—" if p is None else f"{p.alt_m:.0f}",
             "v": "—" if p is None else f"{p.v_mps:.0f}",
@@ -159,8 +246,10 @@ def render(snapshot: Snapshot, width: int) -> RenderableType:
         top = grid
     else:
         top = Group(vehicles, tracks)
-    return Group(banner, top, threat, Panel(events, title="events", box=box.ROUNDED,
-                                            width=min(width, 160)))
+    return Group(banner, top, threat,
+                 Panel(_trust_text(snapshot.trust, wide), title="trust", box=box.ROUNDED,
+                       width=min(width, 160)),
+                 Panel(events, title="events", box=box.ROUNDED, width=min(width, 160)))
 
 
 class Dashboard:

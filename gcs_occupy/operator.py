@@ -176,13 +176,20 @@ class MqttSurface:
         if self.bus is not None and sources:
             await self.bus.wait_for_sources(until_s, sources)
 
+    def counters(self) -> dict[str, Any]:
+        """The bus's figures (the report's ``bus``; the dashboard shows what was dropped)."""
+        bus = self.bus
+        if bus is None:
+            return {}
+        return {"published": bus.published, "dropped": bus.dropped,
+                "reconnects": bus.reconnects, "state": bus.state, **bus.inbound_counters(),
+                "sources": bus.source_counters()}
+
     async def close(self, outcome: str) -> dict[str, Any]:
         bus = self.bus
         if bus is None:
             return {}
-        figures = {"published": bus.published, "dropped": bus.dropped,
-                   "reconnects": bus.reconnects, "state": bus.state, **bus.inbound_counters(),
-                   "sources": bus.source_counters()}
+        figures = self.counters()
         bus.publish("state", {"phase": "ENDED", "outcome": outcome}, retain=True)
         await asyncio.sleep(0.05)  # let the sender take it
         await bus.close(self._task)

@@ -48,6 +48,10 @@ class Snapshot:
     loss_count: int = 0
     bus_state: str = "off"
     outcome: str | None = None
+    trust: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """What was refused or dropped, by whom (refreshed once a mission second): ``link`` (the
+    links' trust counters), ``tracks`` (the track table's counters) and each surface's
+    (``bus``), as the report gives them."""
 
     @property
     def speedup_json(self) -> float | str:

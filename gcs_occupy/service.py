@@ -170,6 +170,10 @@ class Engagement:
         self._latency_s: dict[int, float | None] = {}
         self._turns = TurnRates()
         self.lead_s = 0.0
+        # the dashboard's trust panel: refreshed once a mission second; the surfaces' own
+        # figures (the bus's drops) from their counters()
+        self.counter_sources: list[tuple[str, Callable[[], dict[str, Any]]]] = []
+        self._trust_t = -math.inf
 
     # -- events -----------------------------------------------------------------------
     def event(self, record: dict[str, Any]) -> None:
@@ -463,6 +467,9 @@ class Engagement:
         self.snapshot.decision, self.snapshot.vehicles = decision, snaps
         self.snapshot.release_count, self.snapshot.loss_count = len(self.releases), len(
             self.losses)
+        if t - self._trust_t >= 1.0:
+            self._trust_t = t
+            self.snapshot.trust = self.trust_view()
         self.recorder.cycle(cycle_record(decision, states, target))
         for listener in self.listeners:
             try:
@@ -584,6 +591,19 @@ class Engagement:
             "tracks": self.tracks.counters(),
             "trust": {} if self.backend is None else self.backend.trust_counters(),
         }
+
+    def trust_view(self) -> dict[str, dict[str, Any]]:
+        """What was refused or dropped, by whom (the snapshot's ``trust``): the links', the
+        track table's and each surface's counters, as the report gives them."""
+        view: dict[str, dict[str, Any]] = {
+            "link": {} if self.backend is None else self.backend.trust_counters(),
+            "tracks": self.tracks.counters()}
+        for name, counters in self.counter_sources:
+            try:
+                view[name] = counters()
+            except Exception:  # a surface's figures never cost the run a cycle
+                log.exception("the %s's counters failed", name)
+        return view
 
 
 TRUTH_FIGURES = ("min_separation_m", "sector_exposure_s", "max_continuous_sector_exposure_s",
@@ -974,6 +994,9 @@ async def run_mission(options: RunOptions,
         for surface in surfaces:
             run.listeners.append(await surface.open(run, run.snapshot))
             opened.append(surface)
+            counters = getattr(surface, "counters", None)  # the bus's (not every surface's)
+            if counters is not None:
+                run.counter_sources.append((surface.name, counters))
         period = 1.0 / mission.planner.rate_hz
         driver: Lockstep | None = None
         if isinstance(clock, LockstepClock):
@@ -1044,6 +1067,7 @@ async def run_mission(options: RunOptions,
         report = run.report(outcome)
         report["run_dir"] = str(folder)
         run.snapshot.outcome = outcome
+        run.snapshot.trust = run.trust_view()  # the dashboard's last frame: the final counts
         for task in list(run._tasks):
             task.cancel()
         for surface in opened:
