@@ -1,4 +1,12 @@
-"""Benchmark the ``occupy run`` loop against the bundled fleet (issue #4; figures, no test).
+"""Benchmark the ``occupy run`` loop against the bundled fleet and its anchor (figures, no test).
+
+Issue #9 item 4: the ground station flying N = 50 vehicles at 10 Hz against MAVProxy 1.8
+merely listening to the same fleet on the same machine, measured in the same run (the
+anchor: ``mavproxy.py`` with one ``--master udpin:`` per vehicle, ``--daemon``, no console or
+map, ``--no-state``, ``--streamrate=-1`` so the fleet's rates stay the ones the ground station
+gets; its CPU from ``/proc`` after a warm-up); printed as the ratio with both figures and
+the load average. The "to send" part of the latency (p99, goal <= 5 ms at 3 vehicles,
+<= 20 ms at 50) is printed with the "to cycle" part.
 
 Every run is ``gcs_occupy.service.run_mission`` in this process (headless, its own event
 loop, a temporary run folder) flying the bundled fleet, which ``run_mission`` starts as a
@@ -45,7 +53,7 @@ CPU
     (``/proc/PID/stat`` utime + stime of the subprocess) over the same window, separately.
 
     .venv/bin/python tools/bench_loop.py [--quick] [--vehicles 50] [--seconds 25]
-        [--speedups 10,15,20,30,40] [--profile]
+        [--speedups 10,15,20,30,40] [--profile] [--no-mavproxy] [--warm-up 15]
 """
 
 from __future__ import annotations
@@ -59,6 +67,7 @@ import logging
 import math
 import os
 import pstats
+import signal
 import statistics
 import sys
 import tempfile
@@ -151,6 +160,8 @@ class Probe:
     sim_cpu1: float | None = None
     cycles0: int = 0
     mission0: float = 0.0
+    received0: int = 0
+    received1: int = 0
 
     def start(self, run: Engagement) -> None:
         self.engagement = run
@@ -159,14 +170,21 @@ class Probe:
         self.waiting.clear()
         self.t0, self.cpu0 = time.perf_counter(), time.process_time()
         self.cycles0, self.mission0 = run.cycles, run.clock.now()
+        self.received0 = self.received()
         if self.fleet is not None and self.fleet.proc is not None:
             self.sim_cpu0 = _proc_cpu_s(self.fleet.proc.pid)
+
+    def received(self) -> int:
+        """MAVLink messages the ground station has received (its station's counter)."""
+        counters = getattr(getattr(self.engagement, "backend", None), "counters", None)
+        return int(counters.get("received", 0)) if counters is not None else 0
 
     def stop(self) -> None:
         if not self.active:
             return
         self.active = False
         self.t1, self.cpu1 = time.perf_counter(), time.process_time()
+        self.received1 = self.received()
         if self.fleet is not None and self.fleet.proc is not None:
             self.sim_cpu1 = _proc_cpu_s(self.fleet.proc.pid)
 
@@ -307,6 +325,10 @@ class Result:
         return 100.0 * (p.sim_cpu1 - p.sim_cpu0) / self.wall_s
 
     @property
+    def received_per_s(self) -> float:
+        return (self.probe.received1 - self.probe.received0) / self.wall_s
+
+    @property
     def mission_s(self) -> float:
         return float(self.report["mission_time_s"]) - self.probe.mission0
 
@@ -329,8 +351,10 @@ class Result:
 
 async def _fly(mission_path: str, speedup: float, seconds: float, out_dir: Path,
                probe: Probe) -> dict[str, Any]:
+    # Free running, as with real vehicles (lockstep, the default with the bundled fleet,
+    # would pace the pair by grants: bench_fleet.py measures that).
     options = RunOptions(mission_path=mission_path, headless=True, speedup=speedup,
-                         out_dir=out_dir, max_duration_s=1e9)
+                         out_dir=out_dir, max_duration_s=1e9, lockstep=False)
 
     def ready(run: Engagement) -> None:
         options.max_duration_s = run.clock.now() + seconds * speedup
@@ -366,6 +390,77 @@ def run_once(label: str, mission_path: str, vehicles: int, speedup: float, secon
     return Result(label, vehicles, speedup, seconds, probe, report, load, text)
 
 
+# -- the anchor: MAVProxy merely listening to the same fleet ---------------------------------
+MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+
+
+@dataclass
+class Anchor:
+    """MAVProxy's CPU over a window while it listens to the fleet (nothing else)."""
+
+    vehicles: int
+    cpu_pct: float
+    fleet_msgs_per_s: float
+    online: int
+    load: float
+    wall_s: float
+
+
+async def _listen(mission_path: str, n: int, seconds: float, warm_up_s: float,
+                  folder: Path) -> Anchor:
+    """The mission's fleet (this process, real time, on one UDP port as ``occupy run``
+    uses it) sending what the ground station asks of it (its ``STREAMS_HZ``, set as the
+    station's SET_MESSAGE_INTERVALs set them), and MAVProxy 1.8 as a user starts it:
+    ``--master udpin:`` on that port, ``--daemon`` (no shell), no console or map,
+    ``--no-state`` (no tlog), ``--streamrate=-1`` so it asks for no other rates. CPU from
+    ``/proc`` after ``warm_up_s`` (discovery and its parameter download)."""
+    from gcs_occupy.link.station import STREAMS_HZ
+    from sim_link.fleet import run_fleet
+    from sim_link.telemetry import NAMES_BY_ID
+    from sim_link.testing import free_udp_ports
+
+    ports = free_udp_ports(1)
+    log_path = folder / "mavproxy.log"
+    async with run_fleet(mission_path, link="shared", ports=ports, speedup=1.0) as fleet:
+        w = fleet.world
+        for msg_id, rate_hz in STREAMS_HZ.items():
+            for i in range(w.n):
+                w.streams.set_interval(i, NAMES_BY_ID[msg_id], 1.0 / rate_hz, w.t_s)
+        with open(log_path, "wb") as log_fh:
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{ports[0]}",
+                "--daemon", "--no-state", "--streamrate=-1", "--source-system=255",
+                stdin=asyncio.subprocess.DEVNULL, stdout=log_fh,
+                stderr=asyncio.subprocess.STDOUT, cwd=str(folder), start_new_session=True)
+            try:
+                await asyncio.sleep(warm_up_s)
+                load = os.getloadavg()[0]
+                tx0 = sum(ln.counters["tx_msgs"] for ln in fleet.links)
+                cpu0, t0 = _proc_cpu_s(proc.pid), time.perf_counter()
+                await asyncio.sleep(seconds)
+                cpu1, t1 = _proc_cpu_s(proc.pid), time.perf_counter()
+                tx1 = sum(ln.counters["tx_msgs"] for ln in fleet.links)
+            finally:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    await asyncio.wait_for(proc.wait(), 5.0)
+                except TimeoutError:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+                    await proc.wait()
+    if cpu0 is None or cpu1 is None:
+        raise RuntimeError(f"MAVProxy exited early; see {log_path}")
+    online = log_path.read_text(errors="replace").count("Detected vehicle")
+    wall = t1 - t0
+    return Anchor(n, 100.0 * (cpu1 - cpu0) / wall, (tx1 - tx0) / wall, online, load, wall)
+
+
+def mavproxy_anchor(mission_path: str, n: int, seconds: float, warm_up_s: float) -> Anchor:
+    with tempfile.TemporaryDirectory(prefix="bench_loop_mavproxy_") as tmp:
+        return asyncio.run(_listen(mission_path, n, seconds, warm_up_s, Path(tmp)))
+
+
 # -- printing -------------------------------------------------------------------------------
 def _pct(values: list[float], q: float) -> float:
     if not values:
@@ -383,14 +478,14 @@ def _f(value: float | None, fmt: str = ".1f") -> str:
 def print_latency(results: list[Result]) -> None:
     print("\nLatency telemetry arrival -> setpoint sent (wall ms; see the docstring)")
     print(f"{'run':<22}{'veh':>4}{'K':>5}{'samples':>9}{'p50':>8}{'p99':>8}{'max':>8}"
-          f"{'cyc p50':>9}{'send p50':>9}{'supers.':>8}{'no sp':>7}")
+          f"{'cyc p50':>9}{'send p50':>9}{'send p99':>9}{'supers.':>8}{'no sp':>7}")
     for r in results:
         p = r.probe
         print(f"{r.label:<22}{r.vehicles:>4}{r.speedup:>5g}{len(p.total_ms):>9}"
               f"{_f(_pct(p.total_ms, 50)):>8}{_f(_pct(p.total_ms, 99)):>8}"
               f"{_f(max(p.total_ms, default=math.nan)):>8}"
               f"{_f(_pct(p.to_cycle_ms, 50)):>9}{_f(_pct(p.to_send_ms, 50)):>9}"
-              f"{p.superseded:>8}{p.no_setpoint:>7}")
+              f"{_f(_pct(p.to_send_ms, 99), '.2f'):>9}{p.superseded:>8}{p.no_setpoint:>7}")
     print("  (cyc = arrival -> start of the cycle that saw it; send = cycle start -> sent;"
           " floor by design: up to 1 cycle + 1 stream period = 200 ms mission time)")
 
@@ -425,32 +520,45 @@ def _cycle_met(r: Result) -> bool:
             and (r.sim_factor or 0.0) >= 0.95 * r.speedup)
 
 
-def print_goals(small: Result, big: Result, factors: list[Result]) -> None:
-    print("\nGoals (issue #4)")
-    print(f"{'figure':<52}{'goal':>14}{'measured':>22}")
+def print_goals(small: Result, big: Result, factors: list[Result],
+                anchor: Anchor | None) -> None:
+    print("\nGoals (issue #9 item 4; #4 for the time factor)")
+    print(f"{'figure':<58}{'goal':>10}{'measured':>30}")
 
     def row(name: str, goal: str, measured: str) -> None:
-        print(f"{name:<52}{goal:>14}{measured:>22}")
+        print(f"{name:<58}{goal:>10}{measured:>30}")
 
-    for r in (small, big):
-        row(f"latency p50 / p99, {r.vehicles} vehicles (wall ms, K={r.speedup:g})", "-",
-            f"{_f(_pct(r.probe.total_ms, 50))} / {_f(_pct(r.probe.total_ms, 99))}")
+    for r, goal in ((small, "<= 5 ms"), (big, "<= 20 ms" if big.vehicles >= 50 else "-")):
+        p = r.probe
+        row(f"'to send' p99, {r.vehicles} vehicles (wall ms, K={r.speedup:g}, load "
+            f"{r.load[0]:.2f})", goal, f"{_f(_pct(p.to_send_ms, 99), '.2f')} ms")
+        row("  with 'to cycle' p50 / p99 (by design up to 100 ms)", "",
+            f"{_f(_pct(p.to_cycle_ms, 50))} / {_f(_pct(p.to_cycle_ms, 99))} ms")
+        row("  total latency p50 / p99", "",
+            f"{_f(_pct(p.total_ms, 50))} / {_f(_pct(p.total_ms, 99))} ms")
     ok = [r for r in factors if _cycle_met(r)]
     best = max(ok, key=lambda r: r.sim_factor or 0.0, default=None)
-    row("mission/wall factor with the 10 Hz cycle met", ">= 20x",
-        "none met" if best is None else f"{_f(best.sim_factor, '.1f')}x (K={best.speedup:g})")
+    if factors:
+        row("mission/wall factor with the 10 Hz cycle met", ">= 20x",
+            "none met" if best is None else
+            f"{_f(best.sim_factor, '.1f')}x (K={best.speedup:g})")
     for r in factors:
         row(f"  K={r.speedup:g}: sim x / cycles per mission s / late", "",
             f"{_f(r.sim_factor, '.1f')} / {r.cycles_per_mission_s:.2f} / "
             f"{r.report['late_cycles']} {'met' if _cycle_met(r) else 'NOT met'}")
     for r in (small, big):
-        row(f"GCS CPU, {r.vehicles} vehicles at K=1 (% of one core)",
-            "< 20 %" if r is big else "-",
-            f"{r.gcs_cpu_pct:.1f} % ({r.gcs_cpu_pct / r.vehicles:.2f}/veh)")
-    for r in (small, big):
-        row(f"fleet (sim) CPU, {r.vehicles} vehicles at K=1 (not GCS)", "-",
+        row(f"GCS CPU, {r.vehicles} vehicles at K=1, 10 Hz (% of one core)", "",
+            f"{r.gcs_cpu_pct:.1f} % ({r.gcs_cpu_pct / r.vehicles:.2f}/veh, "
+            f"{r.received_per_s:.0f} msg/s in)")
+        row(f"fleet (sim) CPU, {r.vehicles} vehicles at K=1 (not GCS)", "",
             f"{_f(r.sim_cpu_pct)} %")
-    row("MAVProxy listening to 50 vehicles (reference)", "", "54 % (issue)")
+    if anchor is not None:
+        row(f"anchor: MAVProxy 1.8 listening to the same {anchor.vehicles} (load "
+            f"{anchor.load:.2f})", "", f"{anchor.cpu_pct:.1f} % ({anchor.fleet_msgs_per_s:.0f}"
+            f" msg/s sent, {anchor.online} seen)")
+        row(f"GCS flying {big.vehicles} / MAVProxy listening to {anchor.vehicles}", "<= 0.35",
+            f"{big.gcs_cpu_pct / anchor.cpu_pct:.2f} ({big.gcs_cpu_pct:.1f} / "
+            f"{anchor.cpu_pct:.1f} %)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -462,12 +570,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="speed-ups for the time-factor runs (default 10,15,20,30,40)")
     ap.add_argument("--profile", action="store_true",
                     help="one more large-fleet run under cProfile; print the top entries")
+    ap.add_argument("--no-mavproxy", action="store_true",
+                    help="skip the anchor (MAVProxy listening to the large fleet)")
+    ap.add_argument("--warm-up", type=float, default=15.0,
+                    help="seconds MAVProxy connects before its window (default 15)")
     args = ap.parse_args(argv)
     if not 1 <= args.vehicles <= 254:
         ap.error("--vehicles must be 1..254")
     seconds = args.seconds or (8.0 if args.quick else 25.0)
     factor_s = max(3.0, seconds / 2.5)
-    speedups = [float(s) for s in args.speedups.split(",") if s.strip()]
+    speedups = [float(k) for k in args.speedups.split(",") if k.strip()]
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
     load = os.getloadavg()
@@ -483,10 +595,16 @@ def main(argv: list[str] | None = None) -> int:
             (f"{args.vehicles} UAVs K=1", str(big_path), args.vehicles, 1.0, seconds),
         ] + [(f"paper K={k:g}", paper, 3, k, factor_s) for k in speedups]
         results = []
+        anchor = None
         for label, path, n, k, secs in plan:
             print(f"  running {label} ({secs:g} s wall, load {os.getloadavg()[0]:.2f}) ...",
                   flush=True)
             results.append(run_once(label, path, n, k, secs))
+            if n == args.vehicles and k == 1.0 and not args.no_mavproxy and anchor is None:
+                print(f"  running the anchor, MAVProxy listening to {n} vehicles ({secs:g} s "
+                      f"after {args.warm_up:g} s, load {os.getloadavg()[0]:.2f}) ...",
+                      flush=True)
+                anchor = mavproxy_anchor(str(big_path), n, secs, args.warm_up)
         prof = None
         if args.profile:
             print(f"  running {args.vehicles} UAVs K=1 under cProfile ({seconds:g} s) ...",
@@ -495,7 +613,7 @@ def main(argv: list[str] | None = None) -> int:
                             1.0, seconds, profile=True)
     print_latency(results)
     print_loop(results + ([prof] if prof else []))
-    print_goals(results[0], results[1], results[2:])
+    print_goals(results[0], results[1], results[2:], anchor)
     if prof is not None:
         print(f"\ncProfile of the {args.vehicles}-vehicle run (whole run incl. start-up; "
               f"GCS CPU under the profiler {prof.gcs_cpu_pct:.1f} %):")
