@@ -148,8 +148,10 @@ async def settle(rounds: int = 64) -> None:
     sent what they send), at most ``rounds`` times. Lockstep grants wait for this, so what a
     cycle sends always precedes the grant that lets the fleet act on it."""
     loop: Any = asyncio.get_running_loop()
+    ready = getattr(loop, "_ready", None)
+    if ready is not None and not ready:
+        return  # nothing to run: a pass of the loop would only poll the sockets
     for _ in range(rounds):
         await asyncio.sleep(0)
-        ready = getattr(loop, "_ready", None)
         if ready is not None and not ready:
             return

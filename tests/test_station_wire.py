@@ -1,4 +1,4 @@
-"""The station's fast frame splitter (gcs_occupy.link.wire) gives what pymavlink gives.
+"""The station's fast frame splitter and packer (gcs_occupy.wire) give what pymavlink gives.
 
 Every datagram here is parsed twice: by pymavlink alone, and by the splitter with pymavlink
 taking over where it stops (as GroundStation._receive does). The messages must agree in
@@ -8,14 +8,20 @@ order, type, header, bytes and, for the ones decoded in full, every field.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from typing import Any
 
 import pytest
+from runs import PAPER_MISSION
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_occupy.link.wire import FrameSplitter, RawFrame
+from gcs_occupy.link import encode
+from gcs_occupy.link.encode import Outbound
+from gcs_occupy.link.flavour import ARDUCOPTER, ARDUPLANE, PX4, mode_request
+from gcs_occupy.mission import load_mission
+from gcs_occupy.wire import FramePacker, FrameSplitter, RawFrame
 
 DECODED = ["HEARTBEAT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ADSB_VEHICLE",
            "STATUSTEXT", "NAMED_VALUE_INT", "COMMAND_ACK", "SERVO_OUTPUT_RAW"]
@@ -131,3 +137,51 @@ def test_the_splitter_stops_at_anything_else_and_pymavlink_takes_over(spoil: str
             assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
             continue
         _same(a, b)
+
+
+# -- packing ---------------------------------------------------------------------------------
+@dataclass
+class _Setpoint:
+    course_rad: float = 0.7
+    speed_mps: float = 450.0
+    alt_m: float = 1000.0
+    lead_xy_m: tuple[float, float] = (3456.9, 2950.5)
+    loiter: bool = False
+
+
+def _outbound() -> list[Outbound]:
+    """Every kind of message the station sends."""
+    origin = load_mission(PAPER_MISSION).origin
+    out = [encode.heartbeat_gcs(), encode.lockstep_grant(12.3, 7), encode.arm(2),
+           encode.set_mode(1, mode_request(PX4, "OFFBOARD")),
+           encode.takeoff(3, 500.0, origin), encode.message_interval(1, 33, 10.0),
+           encode.timesync_request(123_456_789_000), encode.param_set_real(1, "SIM_SPEEDUP", 2.5),
+           encode.weapon_release(2, PX4, 9), encode.weapon_release(2, ARDUPLANE, 9)]
+    for flavour in (PX4, ARDUCOPTER, ARDUPLANE):
+        for loiter in (False, True):
+            out += encode.setpoint_messages(flavour, 3, _Setpoint(loiter=loiter), origin,
+                                            time_boot_ms=1234)
+    return out
+
+
+def test_the_packer_gives_pymavlinks_bytes_for_everything_the_station_sends() -> None:
+    packer = FramePacker()
+    mav = _sender(255, 190)
+    for seq, message in enumerate(_outbound() * 30):  # the sequence number wraps at 256
+        ours = packer.pack(message.name, message.fields, mav.seq, 255, 190)
+        theirs = getattr(mav, message.name.lower() + "_encode")(**message.fields).pack(mav)
+        assert ours == theirs, message
+        assert ours is not None and ours[4] == seq % 256
+        mav.seq = (mav.seq + 1) % 256  # as the station does after each frame
+
+
+def test_the_packer_leaves_to_pymavlink_what_it_does_not_do() -> None:
+    packer = FramePacker()
+    fields = dict(encode.heartbeat_gcs().fields)
+    assert packer.pack("HEARTBEAT", {**fields, "colour": 1}, 0, 255, 190) is None
+    assert packer.pack("HEARTBEAT", {**fields, "custom_mode": -1}, 0, 255, 190) is None
+    assert packer.pack("HEARTBEAT", {k: v for k, v in fields.items() if k != "type"}, 0, 255,
+                       190) is None
+    assert packer.pack("NO_SUCH_MESSAGE", {}, 0, 255, 190) is None
+    controls = {"time_usec": 0, "controls": [0.0] * 16, "mode": 0, "flags": 0}
+    assert packer.pack("HIL_ACTUATOR_CONTROLS", controls, 0, 255, 190) is None  # an array

@@ -11,11 +11,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
-
 from ..mission import Origin
-from ..model import planning_to_geodetic
 from ..protocol import GRANT_NAME
+from .convert import geodetic_latlon
 from .flavour import ARDUCOPTER, ARDUPLANE, PX4, ModeRequest
 
 # MAV_CMD
@@ -125,13 +123,10 @@ def lead_points_geodetic(guidances: list[Guidance], origin: Origin
     """Every lead point as (lat x1e7, lon x1e7, alt AMSL) in one vectorised conversion."""
     if not guidances:
         return []
-    lat, lon, alt = planning_to_geodetic(
-        np.array([g.lead_xy_m[0] for g in guidances]),
-        np.array([g.lead_xy_m[1] for g in guidances]),
-        np.array([g.alt_m for g in guidances]), origin.lat_deg, origin.lon_deg, origin.alt_m)
-    return [(round(float(a) * 1e7), round(float(b) * 1e7), float(c))
-            for a, b, c in zip(np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt),
-                               strict=True)]
+    latlon = geodetic_latlon([g.lead_xy_m[0] for g in guidances],
+                             [g.lead_xy_m[1] for g in guidances], origin)
+    return [(round(lat * 1e7), round(lon * 1e7), origin.alt_m + float(g.alt_m))
+            for (lat, lon), g in zip(latlon, guidances, strict=True)]
 
 
 def setpoint_messages(flavour: str, target: int, guidance: Guidance, origin: Origin,

@@ -54,6 +54,7 @@ from ..mission import Origin
 from ..protocol import REFEREE_COMPID, Judgement
 from ..signing import REJECT_REASONS, SignatureCheck, SigningState, signing_key
 from ..signing import timestamp_now as _signing_now
+from ..wire import FramePacker, FrameSplitter
 from . import encode
 from .convert import (
     LANDED_IN_AIR,
@@ -84,7 +85,6 @@ from .flavour import (
 )
 from .quality import LINK_DEGRADED, LINK_LOST, LINK_OK, LinkQuality, loss_pct
 from .transport import LinkUrl, Peer, Transport, make_transport, parse_link_url
-from .wire import FrameSplitter
 
 log = logging.getLogger(__name__)
 
@@ -383,6 +383,7 @@ class GroundStation:
         }
         # decoded in full: what a handler reads, and the referee's NAMED_VALUE_INT
         self._splitter = FrameSplitter([*self._handlers, "NAMED_VALUE_INT"])
+        self._packer = FramePacker()
 
     # -- set-up -----------------------------------------------------------------------
     def _sender(self) -> Any:
@@ -460,13 +461,19 @@ class GroundStation:
             # Signing time follows the clock (pymavlink only adds 1 per frame), so a
             # receiver that meets us later finds our stream fresh.
             mav.signing.timestamp = max(mav.signing.timestamp, _signing_now())
-        try:
-            msg = getattr(mav, message.name.lower() + "_encode")(**message.fields)
-            data = msg.pack(mav)
-        except Exception as exc:  # a bad field value is our bug: say so, keep flying
-            self.counters["encode_errors"] += 1
-            log.error("cannot encode %s: %s", message.name, exc)
-            return
+        data = None if self.key is not None else self._packer.pack(
+            message.name, message.fields, mav.seq, GCS_SYSID, GCS_COMPID)
+        if data is None:  # signed, or what the packer leaves to pymavlink
+            try:
+                msg = getattr(mav, message.name.lower() + "_encode")(**message.fields)
+                data = msg.pack(mav)
+            except Exception as exc:  # a bad field value is our bug: say so, keep flying
+                self.counters["encode_errors"] += 1
+                log.error("cannot encode %s: %s", message.name, exc)
+                return
+        # pymavlink's pack leaves the sequence to its send(), which we do not use: one
+        # number per frame, as a receiver counting losses expects
+        mav.seq = (mav.seq + 1) & 0xFF
         transport.send(data, peer)
         self.counters["sent_" + message.name] += 1
         if self.tlog is not None:
@@ -677,7 +684,7 @@ class GroundStation:
         if parser is None:
             parser = self._parsers[(id(transport), peer)] = self._parser()
         if not parser.buf_len():  # nothing left over from an earlier datagram
-            # The plain frames directly (.wire); pymavlink from the first other one on.
+            # The plain frames directly (gcs_occupy.wire); pymavlink from the first other one on.
             fast, stop = self._splitter.split(data)
             for msg in fast:
                 self._dispatch(msg, transport, peer)

@@ -1,4 +1,7 @@
-"""Unsigned MAVLink 2 frames of a datagram, parsed without pymavlink's per-frame machinery.
+"""Unsigned MAVLink 2 frames, parsed and packed without pymavlink's per-frame machinery.
+
+Shared by the ground station (gcs_occupy.link) and usable by the fleet (sim_link): it knows
+frames, not links. Parsing:
 
 pymavlink's ``parse_buffer`` walks a datagram one frame at a time through a byte buffer,
 re-slices it several times per frame and builds a message object for every frame; for the
@@ -14,7 +17,9 @@ to pymavlink, which parses, counts and rejects exactly as before.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import inspect
+import struct
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -23,6 +28,7 @@ _MAGIC_V2 = 253
 _HEADER_LEN = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3)
 _FRAME_OVERHEAD = _HEADER_LEN + 2  # + CRC
 _crc16: Any = getattr(mavlink, "mcrf4xx", None)  # fastcrc's, when installed
+_HEADER = struct.Struct("<BBBBBBBHB")
 
 
 class RawFrame:
@@ -125,3 +131,60 @@ class FrameSplitter:
                 out.append(RawFrame(cls.msgname, header, frame))
             o = end
         return out, o
+
+
+_PackLayout = tuple[tuple[str, ...], frozenset[str], dict[str, Any], Any, bytes, int]
+
+
+class FramePacker:
+    """Packs messages as ``mav.<name>_encode(**fields).pack(mav)`` does for an unsigned
+    MAVLink 2 sender (the same bytes: wire order, trailing zeros stripped down to one byte,
+    CRC with the message's extra byte), from a name and a field mapping.
+
+    :meth:`pack` returns None for what it does not do (numeric arrays, a missing field, a
+    value the wire format cannot hold, no C CRC): the caller lets pymavlink pack it (and
+    report the error); it advances no sequence number itself.
+    """
+
+    def __init__(self) -> None:
+        # name -> (wire-order field names, their set, defaults, packer, crc extra, msgid)
+        self._layouts: dict[str, _PackLayout | None] = {}
+
+    def _layout(self, name: str) -> _PackLayout | None:
+        layout = None
+        cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
+        # no numeric arrays (``lengths`` counts a string as one field)
+        if cls is not None and _crc16 is not None and all(n == 1 for n in cls.lengths):
+            # the defaults of pymavlink's encode method (HEARTBEAT's mavlink_version = 3)
+            encoder = getattr(mavlink.MAVLink, f"{name.lower()}_encode", cls.__init__)
+            params = inspect.signature(encoder).parameters
+            names = tuple(cls.ordered_fieldnames)
+            defaults = {k: params[k].default for k in names
+                        if params[k].default is not inspect.Parameter.empty}
+            layout = (names, frozenset(names), defaults, cls.unpacker.pack,
+                      bytes((cls.crc_extra,)), cls.id)
+        self._layouts[name] = layout
+        return layout
+
+    def pack(self, name: str, fields: Mapping[str, Any], seq: int, sysid: int,
+             compid: int) -> bytes | None:
+        layout = self._layouts[name] if name in self._layouts else self._layout(name)
+        if layout is None:
+            return None
+        names, name_set, defaults, pack, extra, msgid = layout
+        try:
+            if len(fields) == len(names):
+                values = [fields[k] for k in names]
+            else:
+                if not fields.keys() <= name_set:
+                    return None  # pymavlink refuses an unknown field: let it say so
+                merged = {**defaults, **fields}
+                values = [merged[k] for k in names]
+            payload: bytes = pack(*values)
+        except (KeyError, struct.error, TypeError, OverflowError):
+            return None
+        stripped = payload.rstrip(b"\0") or payload[:1]
+        body = _HEADER.pack(_MAGIC_V2, len(stripped), 0, 0, seq & 0xFF, sysid, compid,
+                            msgid & 0xFFFF, msgid >> 16) + stripped
+        crc: int = _crc16(extra, _crc16(body[1:], 0xFFFF))
+        return body + crc.to_bytes(2, "little")
