@@ -573,17 +573,27 @@ class GroundStation:
             await self.clock.sleep(1.0)
 
     def _probe_latency(self) -> None:
-        """TIMESYNC to each live vehicle; its answer echoes ``ts1`` (our stamp) back."""
+        """TIMESYNC to the live vehicles; each answer echoes ``ts1`` (our stamp) back.
+
+        One request per link and peer: a TIMESYNC names no target, so every vehicle behind
+        a shared port answers each request (one per vehicle there made N x N answers, 32,000
+        a mission second for 254 vehicles); each of them expects the one ``ts1``."""
         now = self.clock.now()
+        probes: dict[tuple[int, Peer], tuple[int, MavlinkVehicle]] = {}
         for vehicle in self.vehicles.values():
             if not vehicle.link_ok:
                 continue
-            self._timesync_seq += 1
-            ts1 = max(1, round(now * 1e9)) + self._timesync_seq  # unique, never 0
+            key = (id(vehicle.transport), vehicle.peer)
+            probe = probes.get(key)
+            if probe is None:
+                self._timesync_seq += 1
+                ts1 = max(1, round(now * 1e9)) + self._timesync_seq  # unique, never 0
+                probe = probes[key] = (ts1, vehicle)
             sent = vehicle.timesync_sent
-            sent[ts1] = now
+            sent[probe[0]] = now
             while len(sent) > 8:  # unanswered probes (lost on the way) are forgotten
                 del sent[next(iter(sent))]
+        for ts1, vehicle in probes.values():
             vehicle.send(encode.timesync_request(ts1))
 
     def set_setpoints(self, pairs: list[tuple[MavlinkVehicle, Guidance]]) -> None:
