@@ -142,7 +142,7 @@ class Packer:
     integers must already be in range: builders clip them, numpy would wrap).
     """
 
-    __slots__ = ("_crc_tables", "crc_extra", "defaults", "dtype", "msg_hi", "msg_lo", "size")
+    __slots__ = ("_headers", "crc_extra", "defaults", "dtype", "msg_hi", "msg_lo", "size")
 
     def __init__(self, cls: Any) -> None:
         fmt: str = cls.unpacker.format
@@ -171,7 +171,7 @@ class Packer:
         self.msg_lo = cls.id & 0xFFFF
         self.msg_hi = cls.id >> 16
         self.crc_extra = bytes((cls.crc_extra,))
-        self._crc_tables: dict[int, tuple[np.ndarray, int]] = {}
+        self._headers: dict[int, tuple[np.ndarray, int]] = {}
 
     def pack(self, rows: int, values: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """``rows`` payloads as a ``(rows, size)`` byte array and each one's MAVLink 2
@@ -192,18 +192,19 @@ class Packer:
         lengths[~nonzero.any(axis=1)] = 1
         return raw, lengths
 
-    def crc_table(self, length: int) -> tuple[np.ndarray, int]:
-        """The X.25 CRC of a frame with a ``length``-byte payload as a table: the CRC is
-        linear in the bytes it covers (header after the magic, payload, crc_extra), so it
-        is ``constant ^ XOR over positions j of table[j, byte_j]`` (one gather for a whole
-        batch instead of one call per frame). Cached per length."""
-        cached = self._crc_tables.get(length)
+    def header(self, length: int) -> tuple[np.ndarray, int]:
+        """A frame's header for a ``length``-byte payload (magic, length, flags, the message
+        id; sequence number and ids left 0) and the CRC of everything fixed in it and of
+        ``crc_extra`` (see :func:`_crc_table`). Cached per length."""
+        cached = self._headers.get(length)
         if cached is None:
-            assert _CRC16 is not None
-            m = 9 + length + 1
-            table = np.array([[_CRC16(bytes(j) + bytes((b,)) + bytes(m - 1 - j), 0)
-                               for b in range(256)] for j in range(m)], dtype=np.uint16)
-            cached = self._crc_tables[length] = (table, int(_CRC16(bytes(m), 0xFFFF)))
+            lo, hi = self.msg_lo, self.msg_hi
+            row = np.array([253, length, 0, 0, 0, 0, 0, lo & 0xFF, lo >> 8, hi], np.uint8)
+            table, constant = _crc_table(length)
+            fixed = constant ^ int(table[9 + length, self.crc_extra[0]])
+            for j in (0, 1, 2, 6, 7, 8):  # covered byte j is header byte j + 1
+                fixed ^= int(table[j, row[j + 1]])
+            cached = self._headers[length] = (row, fixed)
         return cached
 
     @staticmethod
@@ -215,6 +216,25 @@ class Packer:
 
 
 _PACKERS: dict[str, Packer] = {}
+_CRC_TABLES: dict[int, tuple[np.ndarray, int]] = {}
+
+
+def _crc_table(length: int) -> tuple[np.ndarray, int]:
+    """The X.25 CRC of a MAVLink 2 frame with a ``length``-byte payload, as a table.
+
+    The CRC is linear (over GF(2)) in the bytes it covers: the header after the magic
+    (covered byte ``j`` is header byte ``j + 1``), the payload (covered ``9 ..``) and
+    ``crc_extra`` (covered ``9 + length``). So it is ``constant ^ XOR over j of
+    table[j, byte_j]``: one gather for a whole batch instead of one call per frame.
+    Cached per length (the same for every message type)."""
+    cached = _CRC_TABLES.get(length)
+    if cached is None:
+        assert _CRC16 is not None
+        m = 9 + length + 1
+        table = np.array([[_CRC16(bytes(j) + bytes((b,)) + bytes(m - 1 - j), 0)
+                           for b in range(256)] for j in range(m)], dtype=np.uint16)
+        cached = _CRC_TABLES[length] = (table, int(_CRC16(bytes(m), 0xFFFF)))
+    return cached
 
 
 class Packed(Mapping[str, Any]):
@@ -303,31 +323,29 @@ def _encode_groups(batch: Batch, encoders: EncoderSet
     raw, lengths = batch.raw, batch.lengths
     if batch.shared:
         raw, lengths = np.broadcast_to(raw, (rows, pk.size)), np.repeat(lengths, rows)
-    head = np.empty((rows, 10), np.uint8)
-    head[:, 0] = 253
-    head[:, 2:4] = 0
-    head[:, 4] = seqs
-    head[:, 5] = encoders.sysid[index]
-    head[:, 6] = encoders.compid[index]
-    head[:, 7] = pk.msg_lo & 0xFF
-    head[:, 8] = pk.msg_lo >> 8
-    head[:, 9] = pk.msg_hi
-    extra = pk.crc_extra[0]
     first = int(lengths[0])
     groups: list[tuple[int, np.ndarray | None]] = (
         [(first, None)] if bool((lengths == first).all()) else
         [(int(n), np.flatnonzero(lengths == n)) for n in np.unique(lengths)])
     out = []
     for n, sel in groups:
-        table, constant = pk.crc_table(n)
+        who, seq = (index, seqs) if sel is None else (index[sel], seqs[sel])
+        payload = (raw if sel is None else raw[sel])[:, :n]
+        header, fixed = pk.header(n)
+        table = _crc_table(n)[0]
         size = 12 + n
-        frame = np.empty((rows if sel is None else sel.size, size), np.uint8)
-        frame[:, :10] = head if sel is None else head[sel]
-        frame[:, 1] = n
-        frame[:, 10:10 + n] = (raw if sel is None else raw[sel])[:, :n]
-        # table rows are 256 apart in the flat table: position j, byte b is j * 256 + b
-        covered = table.ravel()[_OFFSETS[:9 + n, None] + frame[:, 1:10 + n].T]
-        crc = np.bitwise_xor.reduce(covered, axis=0) ^ (int(table[9 + n, extra]) ^ constant)
+        frame = np.empty((who.size, size), np.uint8)
+        frame[:, :10] = header
+        frame[:, 4] = seq
+        frame[:, 5] = encoders.sysid[who]
+        frame[:, 6] = encoders.compid[who]
+        frame[:, 10:10 + n] = payload
+        # table rows are 256 apart in the flat table: covered byte j, value b is j * 256 + b
+        crc = np.bitwise_xor.reduce(table.ravel()[_OFFSETS[9:9 + n, None] + payload.T],
+                                    axis=0)
+        crc ^= table[3][seq]
+        crc ^= encoders.id_crc(n)[who]
+        crc ^= fixed
         frame[:, 10 + n] = crc & 0xFF
         frame[:, 11 + n] = crc >> 8
         out.append((frame.tobytes(), size, sel))
@@ -463,6 +481,16 @@ class EncoderSet(Sequence[Encoder]):
         self._items = [Encoder(sid, key, compid=compid,
                                mav=_SharedSeqMAVLink(self.seq, k, sid, compid))
                        for k, sid in enumerate(sysids)]
+        self._id_crc: dict[int, np.ndarray] = {}
+
+    def id_crc(self, length: int) -> np.ndarray:
+        """Each vehicle's system and component ids' part of its frames' CRC, for a
+        ``length``-byte payload (covered bytes 4 and 5, :func:`_crc_table`)."""
+        part = self._id_crc.get(length)
+        if part is None:
+            table = _crc_table(length)[0]
+            part = self._id_crc[length] = table[4][self.sysid] ^ table[5][self.compid]
+        return part
 
     @overload
     def __getitem__(self, i: int) -> Encoder: ...
