@@ -8,7 +8,7 @@ keeps only its phase-machine state (phase, leader, side, committed run-ins, rele
 the same inputs in the same order give the same decisions.
 
 Each cycle, per model-spec 6: relative motion, radar sector and pseudo point per UAV, indices,
-candidates, F, P and the best placeholder point (one vectorised :func:`score_fleet` call for
+candidates, F, P and the best placeholder point (one :func:`score_cycle` call for
 the whole fleet), then guidance and setpoints.
 
 Guidance, and why it is not the plain pseudo point (model-spec 7)
@@ -36,7 +36,7 @@ geometry, and the planner does it in three steps:
   term ``eta3 X`` prefers hit points away from the enemy's envelope; the defence term is left
   out because it is the same for every option of one UAV), with a small preference for the
   option it flew last cycle. That hit point is the UAV's *placeholder point* (1.5-3 km beside
-  the target's track, moving with the target); ``FleetScores.best_xy`` (the unconstrained best
+  the target's track, moving with the target); ``CycleScores.best_xy`` (the unconstrained best
   candidate, usually right behind the target and unreachable for a slower UAV) is reported
   beside it. The leader committing to a run-in moves the phase from TRACK to OCCUPY.
 * **ATTACK** - once any UAV is within D_M: release when ``D <= D_M`` and ``P >= P_release``
@@ -95,11 +95,11 @@ import numpy as np
 
 from .mission import Mission
 from .model import (
-    FleetScores,
+    CycleScores,
     ScoringParams,
     formation_slot,
     max_turn_rate,
-    score_fleet,
+    score_cycle,
     situation_pair,
     total_advantage,
     vsg_turn_rate,
@@ -218,7 +218,7 @@ class UavDecision:
     placeholder_P: float
 
 
-#: The per-UAV FleetScores values a UavDecision carries under the same names.
+#: The per-UAV CycleScores values a UavDecision carries under the same names.
 _UAV_COLUMNS = ("distance_m", "m", "Ta", "Tr", "Tv", "Tsd", "S", "threat", "W", "P", "F",
                 "best_P", "best_F")
 
@@ -572,7 +572,7 @@ class Planner:
         mission, af = self.mission, self.mission.airframe
         fleet = np.array([[v.x_m, v.y_m, v.theta_rad, v.v_mps, v.alt_m] for v in live])
         target = np.array([track.x_m, track.y_m, track.theta_rad, track.v_mps, track.alt_m])
-        sc = score_fleet(fleet, target, self.params, af.v_max_mps)
+        sc = score_cycle(fleet, target, self.params, af.v_max_mps)
         n = len(live)
         ids = [v.sysid for v in live]
         li = ids.index(self._leader) if self._leader in ids else 0
@@ -658,7 +658,7 @@ class Planner:
                         tuple(setpoints), tuple(releases), tuple(events))
 
     def _guidance(self, live: Sequence[VehicleState], tasks: Sequence[str], li: int,
-                  track: TrackState, fleet: FloatArray, rel_t: FloatArray, sc: FleetScores,
+                  track: TrackState, fleet: FloatArray, rel_t: FloatArray, sc: CycleScores,
                   run: _RunIn, side: float) -> list[Setpoint]:
         """Setpoints for this cycle's tasks, vectorised over the UAVs (one VSG call for the
         gate / pseudo point / slot steering, one course-setpoint pass)."""
@@ -849,7 +849,7 @@ class Planner:
         return t
 
     def _run_in(self, rel_xy: FloatArray, psi0: FloatArray, v_mps: FloatArray,
-                target_v_mps: float, side: float, prev: FloatArray, sc: FleetScores,
+                target_v_mps: float, side: float, prev: FloatArray, sc: CycleScores,
                 need: FloatArray) -> _RunIn:
         """Predict the fan of turn-and-run-in options and pick the best clear one per UAV.
 
@@ -1042,7 +1042,7 @@ class Planner:
         out.hit_P[picked] = p_hit[take_q]
         return out
 
-    def _releases(self, live: Sequence[VehicleState], track: TrackState, sc: FleetScores,
+    def _releases(self, live: Sequence[VehicleState], track: TrackState, sc: CycleScores,
                   t_s: float, events: list[str], li: int, leader_running_in: bool
                   ) -> list[Release]:
         """Weapon release (spec 4): D <= D_M and P >= P_release; see the module doc for more.

@@ -18,6 +18,7 @@ from strategies import PROPERTY, angle_diff, move_state, move_xy, rigid_motions
 
 from gcs_occupy.mission import load_mission
 from gcs_occupy.model import (
+    CycleScores,
     FleetScores,
     ScoringParams,
     cooperative_indices,
@@ -25,6 +26,7 @@ from gcs_occupy.model import (
     effective_missile_range,
     normalise,
     relative_capability,
+    score_cycle,
     score_fleet,
     situation_index,
     time_to_reach,
@@ -405,3 +407,75 @@ def test_params_are_hashable_and_grid_follows_them() -> None:
     r = score_fleet(CLOSE_FLEET, CLOSE_TARGET, bigger)
     assert r.candidate_xy.shape == (35, 2)
     check_cycle(CLOSE_FLEET, CLOSE_TARGET, bigger)
+
+
+# -- score_cycle: the planner's one-target fast path ------------------------------------------
+
+_PER_UAV = ("m", "distance_m", "Ta", "Tr", "Tv", "Tsd", "S", "threat", "T", "W", "P", "F",
+            "defense", "pseudo_xy", "W_lo", "W_hi")
+
+
+def assert_cycle_agrees(fleet: np.ndarray, target: np.ndarray, params: ScoringParams,
+                        v_max: float | None = None) -> CycleScores:
+    """score_cycle gives score_fleet's per-UAV values to rounding, and its best point (or one
+    whose F ties with it to rounding)."""
+    want = score_fleet(fleet, target, params, v_max)
+    got = score_cycle(fleet, target, params, v_max)
+    for name in _PER_UAV:
+        assert np.shape(getattr(got, name)) == np.shape(getattr(want, name)), name
+        assert getattr(got, name) == pytest.approx(getattr(want, name), rel=1e-12,
+                                                   abs=1e-12, nan_ok=True), name
+    has = want.best_index >= 0
+    assert np.array_equal(got.best_index >= 0, has)
+    assert got.best_F[has] == pytest.approx(want.best_F[has], abs=1e-12)
+    for i in np.flatnonzero(has):
+        j_got, j_want = int(got.best_index[i]), int(want.best_index[i])
+        if j_got != j_want:  # a tie to rounding: the other point has the same F
+            assert want.candidate_F[i, j_got] == pytest.approx(want.candidate_F[i, j_want],
+                                                               abs=1e-12)
+        assert got.best_xy[i] == pytest.approx(want.candidate_xy[j_got], abs=1e-6)
+        assert got.best_P[i] == pytest.approx(want.candidate_P[i, j_got], abs=1e-12)
+    assert np.isnan(got.best_xy[~has]).all() and np.isnan(got.best_P[~has]).all()
+    return got
+
+
+@PROPERTY
+@given(scenes())
+def test_score_cycle_agrees_with_score_fleet(scene: tuple[np.ndarray, np.ndarray]) -> None:
+    assert_cycle_agrees(*scene, SMALL)
+    assert_cycle_agrees(*scene, SMALL, 480.0)
+
+
+def test_score_cycle_agrees_on_the_paper_grid(
+    paper: tuple[np.ndarray, np.ndarray, ScoringParams],
+) -> None:
+    fleet, target, params = paper
+    rng = np.random.default_rng(11)
+    chosen = 0
+    for trial in range(60):
+        n = int(rng.integers(1, 6))
+        f = np.column_stack([rng.uniform(-30_000, 30_000, (n, 2)), rng.uniform(-PI, PI, n),
+                             rng.uniform(300.0, 500.0, n),
+                             np.full(n, 1000.0) if trial % 2 else rng.uniform(0, 3000, n)])
+        t = np.array([*rng.uniform(-8000, 8000, 2), rng.uniform(-PI, PI),
+                      rng.uniform(300.0, 600.0), 1000.0])
+        # some UAVs within the safe distance of the candidates, a slower target (the reach
+        # test's general form), a far one (its vertex past the horizon)
+        if trial % 5 == 0:
+            f[0, :2] = t[:2] + 3000.0
+        got = assert_cycle_agrees(f, t, params, 500.0)
+        chosen += int((got.best_index >= 0).sum())
+    assert chosen > 30
+    got = assert_cycle_agrees(fleet, target, params, 500.0)  # the opening cycle: 70 km out
+    assert got.P.shape == (3,)
+
+
+def test_score_cycle_falls_back_to_score_fleet() -> None:
+    grounded = CLOSE_FLEET.copy()
+    grounded[1, 3] = 0.0  # a zero speed: score_fleet's own conventions
+    got = score_cycle(grounded, CLOSE_TARGET, SMALL)
+    assert isinstance(got, FleetScores)
+    two = score_cycle(CLOSE_FLEET, np.array([CLOSE_TARGET, CLOSE_TARGET]), SMALL)
+    assert isinstance(two, FleetScores) and two.P.shape == (2, 3)
+    fast = score_cycle(CLOSE_FLEET, CLOSE_TARGET, SMALL)
+    assert isinstance(fast, CycleScores) and not isinstance(fast, FleetScores)

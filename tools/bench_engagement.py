@@ -7,7 +7,7 @@ Prints, measured in this one process (one core):
   fed to a fresh :class:`~gcs_occupy.planner.Planner`), and the ratio of the two, which says
   how much the runner and the scene add on top of planning whatever the machine's speed;
 * the scene alone (the same number of physics steps, no planner);
-* the planner's parts on that replay (CPU per cycle): scoring (``score_fleet``), the run-in
+* the planner's parts on that replay (CPU per cycle): scoring (``score_cycle``), the run-in
   prediction, guidance, deconfliction and the rest of the cycle;
 * a cProfile of one run: the planner's share and the largest costs.
 
@@ -63,15 +63,15 @@ def best(repeat: int, fn: Callable[[], object]) -> tuple[float, float]:
     return min(walls), min(cpus)
 
 
-PARTS = ("score_fleet", "_run_in", "_guidance", "_deconflict")
+PARTS = ("score_cycle", "_run_in", "_guidance", "_deconflict")
 
 
 def parts(mission: Mission, cycles: list[Cycle], repeat: int) -> dict[str, float]:
     """CPU seconds per cycle of the planner's parts on the replay (best of ``repeat``), the
     rest of the cycle as ``rest``: where a planning cycle goes."""
     best: dict[str, float] = {}
-    names = vars(planner_module)  # the planner's own binding of score_fleet is timed
-    score_fleet = names["score_fleet"]
+    names = vars(planner_module)  # the planner's own binding of score_cycle is timed
+    score_cycle = names["score_cycle"]
     for _ in range(repeat):
         spent = dict.fromkeys((*PARTS, "plan"), 0.0)
 
@@ -90,13 +90,13 @@ def parts(mission: Mission, cycles: list[Cycle], repeat: int) -> dict[str, float
 
         for name in (*PARTS[1:], "plan"):
             setattr(Timed, name, timed(name, getattr(Planner, name)))
-        names["score_fleet"] = timed("score_fleet", score_fleet)
+        names["score_cycle"] = timed("score_cycle", score_cycle)
         try:
             planner = Timed(mission)
             for vehicles, tracks, t_s in cycles:
                 planner.plan(vehicles, tracks, t_s)
         finally:
-            names["score_fleet"] = score_fleet
+            names["score_cycle"] = score_cycle
         spent["rest"] = spent.pop("plan") - sum(spent.values())
         for name, value in spent.items():
             best[name] = min(best.get(name, math.inf), value / len(cycles))

@@ -37,7 +37,14 @@ from .indices import (
     situation_pair,
     speed_advantage,
 )
-from .scoring import FleetScores, ScoringParams, candidate_points, score_fleet
+from .scoring import (
+    CycleScores,
+    FleetScores,
+    ScoringParams,
+    candidate_points,
+    score_cycle,
+    score_fleet,
+)
 from .tracking import (
     GRAVITY_MPS2,
     max_turn_rate,
@@ -53,6 +60,7 @@ from .tracking import (
 __all__ = [
     "GRAVITY_MPS2",
     "AHPError",
+    "CycleScores",
     "FleetScores",
     "ScoringParams",
     "Situation",
@@ -83,6 +91,7 @@ __all__ = [
     "reachable_within",
     "relative_capability",
     "relative_motion",
+    "score_cycle",
     "score_fleet",
     "situation_from_geometry",
     "situation_index",

@@ -7,6 +7,7 @@ leading target axis of length k (dropped when one (5,) target row was given).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -18,6 +19,8 @@ from .capability import cooperative_indices, relative_capability, total_advantag
 from .formation import normalise
 from .frames import wrap_pi
 from .indices import (
+    DISTANCE_TAIL,
+    HEIGHT_SCALE_M,
     Situation,
     angle_advantage,
     aspect_angles,
@@ -72,8 +75,10 @@ class ScoringParams:
 
 
 @dataclass(frozen=True)
-class FleetScores:
-    """One scoring cycle. Per-UAV arrays are (k, n); candidate arrays (k, n, c) or (k, c, 2)."""
+class CycleScores:
+    """One scoring cycle's per-UAV values: arrays (k, n), or (n,) for one target row (the
+    ``*_xy`` ones with a last axis of 2). What a planner reads each cycle; :class:`FleetScores`
+    adds the candidate arrays."""
 
     m: FloatArray
     distance_m: FloatArray
@@ -97,6 +102,12 @@ class FleetScores:
     """The smallest W over the candidates and where the UAV is now: P's normalisation
     ``P = (W - W_lo) / (W_hi - W_lo)`` (non-finite W ignored)."""
     W_hi: FloatArray
+
+
+@dataclass(frozen=True)
+class FleetScores(CycleScores):
+    """One scoring cycle. Per-UAV arrays are (k, n); candidate arrays (k, n, c) or (k, c, 2)."""
+
     candidate_xy: FloatArray = field(repr=False)
     candidate_W: FloatArray = field(repr=False)
     candidate_P: FloatArray = field(repr=False)
@@ -125,6 +136,29 @@ class _Grid:
     """Weighted Tsd over the grid per (ranges, weight, heights): altitudes rarely change."""
     rotated: dict[float, FloatArray] = field(default_factory=dict, compare=False, hash=False)
     """The grid's offsets (2, c) from a target at each heading: a target rarely turns."""
+    cycle_rows: dict[tuple[tuple[float, ...], float], _CycleRows] = field(
+        default_factory=dict, compare=False, hash=False)
+    """:func:`score_cycle`'s constant rows per (the UAVs' heights, the target's height)."""
+
+
+@dataclass(frozen=True)
+class _CycleRows:
+    """What :func:`score_cycle` needs of the grid at some heights, computed once.
+
+    ``w_rows`` (h, c): ``b2 S`` of a UAV at each candidate without its speed index (one row
+    per UAV height, or one for all); ``f_rows`` (h, c): ``eta1 w_rows - eta3 X`` without the
+    speed index of the target's threat; the extremes of ``w_rows`` (W is monotonic in them);
+    ``along_m``, ``across_m`` (c,): the candidates in the target's frame (x along its
+    heading, y to its left).
+    """
+
+    w_rows: FloatArray
+    f_rows: FloatArray
+    w_min: list[float]
+    w_max: list[float]
+    along_m: FloatArray
+    across_m: FloatArray
+    along_min: float
 
 
 @lru_cache(maxsize=16)
@@ -213,26 +247,32 @@ def _candidate_planes(t: FloatArray, params: ScoringParams) -> FloatArray:
     g = _grid(params)
     out = np.empty((2, t.shape[0], g.range_m.size))
     for j, (x_m, y_m, theta) in enumerate(t[:, :3].tolist()):
-        rotated = g.rotated.get(theta)
-        if rotated is None:  # the grid turned to this heading: kept while the target holds it
-            ct, st = np.cos(theta), np.sin(theta)
-            rotated = np.empty((2, g.range_m.size))
-            x, y, tmp = rotated[0], rotated[1], np.empty(g.range_m.size)
-            np.multiply(g.cos_b, ct, out=x)
-            np.multiply(g.sin_b, st, out=tmp)
-            x -= tmp
-            x *= g.range_m
-            np.multiply(g.sin_b, ct, out=y)
-            np.multiply(g.cos_b, st, out=tmp)
-            y += tmp
-            y *= g.range_m
-            rotated.flags.writeable = False
-            if len(g.rotated) >= 64:
-                g.rotated.clear()
-            g.rotated[theta] = rotated
+        rotated = _rotated(g, theta)
         np.add(rotated[0], x_m, out=out[0, j])
         np.add(rotated[1], y_m, out=out[1, j])
     return out
+
+
+def _rotated(g: _Grid, theta: float) -> FloatArray:
+    """The grid's offsets (2, c) from a target heading ``theta``, kept while it holds it."""
+    rotated = g.rotated.get(theta)
+    if rotated is None:
+        ct, st = np.cos(theta), np.sin(theta)
+        rotated = np.empty((2, g.range_m.size))
+        x, y, tmp = rotated[0], rotated[1], np.empty(g.range_m.size)
+        np.multiply(g.cos_b, ct, out=x)
+        np.multiply(g.sin_b, st, out=tmp)
+        x -= tmp
+        x *= g.range_m
+        np.multiply(g.sin_b, ct, out=y)
+        np.multiply(g.cos_b, st, out=tmp)
+        y += tmp
+        y *= g.range_m
+        rotated.flags.writeable = False
+        if len(g.rotated) >= 64:
+            g.rotated.clear()
+        g.rotated[theta] = rotated
+    return rotated
 
 
 def _neighbour_terms(
@@ -519,3 +559,266 @@ def score_fleet(
         candidate_xy=out(np.moveaxis(cand_planes, 0, -1)), candidate_W=out(w_c),
         candidate_P=out(p_c), candidate_F=out(f_c), candidate_feasible=out(feasible),
     )
+
+
+# -- one target, a small fleet: the planner's cycle -------------------------------------------
+
+#: Up to this many UAVs :func:`score_cycle` works on Python floats per UAV (numpy's per-call
+#: cost is most of a small fleet's cycle); larger fleets go to :func:`score_fleet`.
+SMALL_FLEET = 16
+_TWO_PI = 2.0 * math.pi
+_TAIL = float(DISTANCE_TAIL)
+
+
+def _wrap_pi(a: float) -> float:
+    """:func:`~.frames.wrap_pi` of one float (Python's % is numpy's mod for floats)."""
+    w = (a + math.pi) % _TWO_PI
+    return (0.0 if w >= _TWO_PI else w) - math.pi
+
+
+def _speed_f(v: float) -> float:
+    if v <= 0.6:
+        return 1.0 - 0.1 * v
+    if v < 1.5:
+        return 0.94 * math.exp((0.6 - v) / 0.4)
+    return math.exp(1.5 - v) * 0.1
+
+
+def _range_f(d: float, rm: float, rr: float) -> float:
+    if d < rm:
+        return 1.0 - 0.05 * d / rm
+    if d > rr:
+        return 0.5 * math.exp(-(d - rr) / rr)
+    return 0.95 - 0.45 * (d - rm) / (rr - rm)
+
+
+def _distance_f(d: float, rm: float, rr: float, h: float) -> float:
+    rmh = min(max(rm * ((h + HEIGHT_SCALE_M) / HEIGHT_SCALE_M), 0.0), rr)
+    if d < rmh:
+        return 1.0
+    if not d < rr:
+        return _TAIL * math.exp(-(d - rr) / rr)
+    return 0.5 * math.exp(-(d - rmh) / (rr - rmh))
+
+
+def _cycle_rows(g: _Grid, params: ScoringParams, heights: tuple[float, ...],
+                target_alt_m: float) -> _CycleRows:
+    key = (heights, target_alt_m)
+    rows = g.cycle_rows.get(key)
+    if rows is None:
+        ours_w, enemy_w = params.situation_weights, params.enemy_situation_weights
+        tsd = _distance_term(g, params.ours_missile_range_m, params.ours_radar_range_m,
+                             np.array(heights), ours_w[3])
+        w_rows = params.b2 * (g.ours_geometric + tsd.reshape(-1, g.range_m.size))
+        x_row = g.enemy_geometric + _distance_term(
+            g, params.enemy_missile_range_m, params.enemy_radar_range_m,
+            np.array([target_alt_m]), enemy_w[3]).reshape(-1)
+        f_rows = params.eta1 * w_rows - params.eta3 * x_row
+        along, across = g.range_m * g.cos_b, g.range_m * g.sin_b
+        for a in (w_rows, f_rows, along, across):
+            a.flags.writeable = False
+        rows = _CycleRows(w_rows, f_rows, w_rows.min(-1).tolist(), w_rows.max(-1).tolist(),
+                          along, across, float(along.min()))
+        if len(g.cycle_rows) >= 64:
+            g.cycle_rows.clear()
+        g.cycle_rows[key] = rows
+    return rows
+
+
+def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
+                v_max_mps: ArrayLike | None = None) -> CycleScores:
+    """:func:`score_fleet`'s per-UAV values for one target (5,), without the candidate arrays.
+
+    The same definitions; the values agree with :func:`score_fleet`'s to rounding (sums are
+    taken in another order, ``math`` instead of numpy per UAV). The planner's cycle: a small
+    fleet's indices where the UAVs are now and its pseudo points are computed on Python
+    floats, the candidates with a few numpy passes over (n, c) that use what does not change
+    from cycle to cycle (W is the same row per height plus a per-UAV speed term, so its
+    extremes over the grid need no pass at all). Anything else (several targets, a large
+    fleet, a zero speed, a non-finite value) is scored by :func:`score_fleet`.
+    """
+    uav = as_float(fleet).reshape(-1, 5)
+    tgt = as_float(target)
+    n = uav.shape[0]
+    pr = params
+    if (tgt.shape != (5,) or not 1 <= n <= SMALL_FLEET or pr.b2 < 0.0
+            or not (pr.ours_radar_range_m > pr.ours_missile_range_m
+                    and pr.enemy_radar_range_m > pr.enemy_missile_range_m)):
+        return score_fleet(fleet, target, params, v_max_mps)
+    rows_in: list[list[float]] = uav.tolist()
+    tx, ty, tth, tv, talt = tgt.tolist()
+    if v_max_mps is None:
+        v_reach = [r[V] for r in rows_in]
+    elif isinstance(v_max_mps, (float, int)):
+        v_reach = [float(v_max_mps)] * n
+    else:
+        v_reach = np.broadcast_to(as_float(v_max_mps), (n,)).tolist()
+    total = sum(map(sum, rows_in)) + tx + ty + tth + tv + talt + sum(v_reach)
+    if (not math.isfinite(total) or not tv > 0.0
+            or not all(r[V] > 0.0 for r in rows_in)):
+        return score_fleet(fleet, target, params, v_max_mps)
+
+    ow, ew = pr.situation_weights, pr.enemy_situation_weights
+    orm, orr = pr.ours_missile_range_m, pr.ours_radar_range_m
+    erm, err = pr.enemy_missile_range_m, pr.enemy_radar_range_m
+    alpha = pr.enemy_radar_width_rad
+    half = alpha / 2.0
+    pseudo_turn = pr.sector_margin_beta * alpha / 2.0
+    relative_t = float(_relative_T(pr.ours_capability_E, n, pr.enemy_capability_E, 1,
+                                   pr.count_exponent_x))
+    t_part = pr.b1 * relative_t
+    two_pi = _TWO_PI
+    # Per UAV: the indices both ways where it is now, the sector side and the pseudo point.
+    cols: list[list[float]] = []
+    for ux, uy, uth, uv, ualt in rows_in:
+        dx, dy = tx - ux, ty - uy
+        dist = math.hypot(dx, dy)
+        los, back = math.atan2(dy, dx), math.atan2(-dy, -dx)
+        ta = 1.0 - (abs(_wrap_pi(uth - los)) + abs(_wrap_pi(tth - los))) / two_pi
+        ta_e = 1.0 - (abs(_wrap_pi(tth - back)) + abs(_wrap_pi(uth - back))) / two_pi
+        tr, tr_e = _range_f(dist, orm, orr), _range_f(dist, erm, err)
+        tvi, tv_e = _speed_f(tv / uv), _speed_f(uv / tv)
+        tsd, tsd_e = _distance_f(dist, orm, orr, ualt), _distance_f(dist, erm, err, talt)
+        s = ow[0] * ta + ow[1] * tr + ow[2] * tvi + ow[3] * tsd
+        s_e = ew[0] * ta_e + ew[1] * tr_e + ew[2] * tv_e + ew[3] * tsd_e
+        off = _wrap_pi(back - tth)
+        m = (1.0 if off > 0.0 else -1.0) if abs(off) < half else 0.0
+        if m != 0.0:
+            bearing = (tth + m * pseudo_turn) % two_pi
+            if bearing >= two_pi:
+                bearing = 0.0
+            radius = err if dist > err else pr.pseudo_range_factor_K * dist
+            px, py = tx + radius * math.cos(bearing), ty + radius * math.sin(bearing)
+        elif abs(_wrap_pi(uth - tth)) >= math.pi / 2.0:
+            px, py = tx, ty
+        else:
+            standoff = dist - orm
+            px, py = ux + standoff * math.cos(los), uy + standoff * math.sin(los)
+        cols.append([m, dist, ta, tr, tvi, tsd, s, s_e, px, py, tv_e])
+
+    # Defense_i where the UAVs are now (the sum over all, less its own term, as score_fleet).
+    defense_now = [0.0] * n
+    if n > 1:
+        dp = pr.optimal_spacing_m
+        scale = 1.0 / (pr.defense_spread_K * dp)
+        g_self = math.exp(-min(((0.0 - dp) * scale) ** 2, 700.0))
+        for i, (xi, yi) in enumerate((r[X], r[Y]) for r in rows_in):
+            acc = 0.0
+            for r in rows_in:
+                ex, ey = r[X] - xi, r[Y] - yi
+                acc += math.exp(-min(((math.sqrt(ex * ex + ey * ey) - dp) * scale) ** 2,
+                                     700.0))
+            defense_now[i] = (acc - g_self) * (1.0 / (n - 1))
+
+    # The candidates, in the target's frame (target at the origin, heading 0; the indices
+    # and the reach are invariant). W of UAV i at candidate c is w_rows[c] + cw_i, F is
+    # f_rows[c] + cf_i + eta2 Defense_i[c]: the per-UAV constants do not move the argmax.
+    g = _grid(pr)
+    heights = tuple(r[ALT] for r in rows_in)
+    if heights.count(heights[0]) == n:
+        heights, row_of = heights[:1], [0] * n
+    else:
+        row_of = list(range(n))
+    cr = _cycle_rows(g, pr, heights, talt)
+    ct, st = math.cos(tth), math.sin(tth)
+    tv2 = tv * tv
+    per: list[list[float]] = []
+    w_now, p_now, f_now, w_lo, w_hi, cf = [], [], [], [], [], []
+    simple_reach = True  # the closed form of the reach test holds for every UAV
+    separated = True  # no UAV is within the safe distance of any candidate
+    r_lo, r_hi = float(g.range_m[0]), float(g.range_m[-1])
+    safe = pr.safe_distance_m
+    for i, c in enumerate(cols):
+        rx, ry = rows_in[i][X] - tx, rows_in[i][Y] - ty
+        ux_t, uy_t = rx * ct + ry * st, ry * ct - rx * st
+        cw = pr.b2 * (ow[2] * c[4]) + t_part
+        wn = t_part + pr.b2 * c[6]
+        lo = min(cr.w_min[row_of[i]] + cw, wn)
+        hi = max(cr.w_max[row_of[i]] + cw, wn)
+        span = hi - lo
+        w_now.append(wn)
+        w_lo.append(lo)
+        w_hi.append(hi)
+        if span > 0.0:
+            p_now.append((wn - lo) / span)
+            # P > p_best_min <=> W - W_lo > p_best_min span
+            thr = lo + pr.p_best_min * span - cw
+        else:  # max = min: every value is the extreme, P = 1
+            p_now.append(1.0)
+            thr = -math.inf if pr.p_best_min < 1.0 else math.inf
+        f_now.append(pr.eta1 * wn + pr.eta2 * defense_now[i] - pr.eta3 * c[7])
+        cf.append(pr.eta1 * cw - pr.eta3 * (ew[2] * c[10]))
+        a = tv2 - v_reach[i] * v_reach[i]
+        # reachable_within: a t^2 + b t + |delta|^2 <= 0 for some t in [0, horizon], here
+        # b = 2 V_T (candidate - UAV)_x; with a > 0 and the vertex -b / 2a within the
+        # horizon for every candidate: min(delta_x, 0)^2 V_T^2 >= a |delta|^2.
+        if not (a > 0.0 and tv * (ux_t - cr.along_min) < a * pr.horizon_s):
+            simple_reach = False
+        if r_lo - safe <= c[1] <= r_hi + safe:
+            separated = False
+        per.append([ux_t, uy_t, a / tv2 if a > 0.0 else 0.0, thr, a])
+    col = np.array(per).T[:, :, None]  # (5, n, 1)
+    dx_c = np.subtract(cr.along_m, col[0])  # candidate - UAV, (n, c)
+    dy_c = np.subtract(cr.across_m, col[1])
+    sq = np.multiply(dx_c, dx_c)
+    np.multiply(dy_c, dy_c, out=dy_c)
+    sq += dy_c
+    if simple_reach:
+        lead = np.minimum(dx_c, 0.0, out=dy_c)
+        np.multiply(lead, lead, out=lead)
+        feasible: BoolArray = lead >= np.multiply(sq, col[2], out=dx_c)
+    else:  # reachable_within as _candidate_terms writes it
+        a_col, b = col[4], np.multiply(dx_c, 2.0 * tv, out=dx_c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_2a = np.where(a_col > 0.0, -0.5 / a_col, 0.0)
+        vertex = np.minimum(np.maximum(b * inv_2a, 0.0), pr.horizon_s)
+        vertex = np.where(a_col > 0.0, vertex, pr.horizon_s)
+        feasible = (vertex * a_col + b) * vertex + sq <= 0.0
+    if n > 1 and not separated:
+        close = sq < safe * safe
+        feasible &= np.add.reduce(close, axis=0, dtype=np.int16) == close
+    feasible &= cr.w_rows > col[3]  # and P > p_best_min
+    if n > 1:
+        dp = pr.optimal_spacing_m
+        gx = np.sqrt(sq, out=sq)
+        gx -= dp
+        np.square(gx, out=gx)
+        # exp of a large negative number takes a slow underflow path; e^-700 is already 0.
+        gx *= -1.0 / (pr.defense_spread_K * dp) ** 2
+        np.maximum(gx, -700.0, out=gx)
+        np.exp(gx, out=gx)
+        defense = np.subtract(np.add.reduce(gx, axis=0), gx, out=gx)
+        defense *= pr.eta2 / (n - 1)
+        f_c = np.add(defense, cr.f_rows, out=defense)
+    else:
+        f_c = np.array(np.broadcast_to(cr.f_rows, (n, cr.f_rows.shape[-1])))
+    np.putmask(f_c, ~feasible, -np.inf)
+    best = f_c.argmax(-1)
+    uavs = np.arange(n)
+    best_f = f_c[uavs, best].tolist()
+    has = [math.isfinite(f) for f in best_f]
+    best_l = best.tolist()
+    gx_b, gy_b = cr.along_m[best].tolist(), cr.across_m[best].tolist()
+    w_b = cr.w_rows[[row_of[i] for i in range(n)], best].tolist()
+    nan = math.nan
+    for i, c in enumerate(cols):
+        if has[i]:
+            j = best_l[i]
+            span = w_hi[i] - w_lo[i]
+            wb = w_b[i] + (pr.b2 * (ow[2] * c[4]) + t_part)
+            c += [relative_t, w_now[i], p_now[i], f_now[i], defense_now[i],
+                  (wb - w_lo[i]) / span if span > 0.0 else 1.0, best_f[i] + cf[i], float(j),
+                  w_lo[i], w_hi[i], tx + gx_b[i] * ct - gy_b[i] * st,
+                  ty + gx_b[i] * st + gy_b[i] * ct]
+        else:
+            c += [relative_t, w_now[i], p_now[i], f_now[i], defense_now[i], nan, nan, -1.0,
+                  w_lo[i], w_hi[i], nan, nan]
+    table = np.array(cols).T.copy()  # (23, n): one row per value
+    xy = np.empty((2, n, 2))
+    xy[0] = table[8:10].T
+    xy[1] = table[21:23].T
+    return CycleScores(
+        m=table[0], distance_m=table[1], Ta=table[2], Tr=table[3], Tv=table[4],
+        Tsd=table[5], S=table[6], threat=table[7], T=table[11], W=table[12], P=table[13],
+        F=table[14], defense=table[15], pseudo_xy=xy[0], best_xy=xy[1], best_P=table[16],
+        best_F=table[17], best_index=table[18], W_lo=table[19], W_hi=table[20])
