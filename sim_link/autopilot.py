@@ -36,7 +36,8 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from gcs_occupy.mission import Mission, Uav
-from gcs_occupy.model import geodetic_to_planning, theta_to_yaw
+from gcs_occupy.model import theta_to_yaw
+from gcs_occupy.model.scalar_frame import scalar_planning_frame
 
 from . import physics as ph
 from .params import INT8, INT16, INT32, REAL32, Param, ParamStore
@@ -154,6 +155,15 @@ def _airframe(field: str, scale: Callable[[float], float] = float
 
 def _cruise(m: Mission, u: Uav) -> float:
     return u.speed_mps
+
+
+def tick_conditions(s: ph.FleetState) -> tuple[list[bool], list[bool]]:
+    """What :meth:`Autopilot.tick` reads from the state, for every vehicle at once: climbed
+    (TAKEOFF, airborne, within 2 m of the take-off altitude) and landed (on the ground,
+    IDLE)."""
+    climbed = (s.mode == ph.TAKEOFF) & ~s.on_ground & (s.alt_m >= s.cmd_alt_m - 2.0)
+    landed = s.on_ground & (s.mode == ph.IDLE)
+    return climbed.tolist(), landed.tolist()
 
 
 class AutopilotHost(Protocol):
@@ -485,13 +495,14 @@ class Autopilot:
 
     # -- timers -------------------------------------------------------------------------
 
-    def tick(self, t_s: float) -> None:
-        s, i = self.state, self.i
-        mode = int(s.mode[i])
-        if mode == ph.TAKEOFF and not s.on_ground[i] and s.alt_m[i] >= s.cmd_alt_m[i] - 2.0:
+    def tick(self, t_s: float, climbed: bool, landed: bool) -> None:
+        """The timers, once a physics step. ``climbed``: in TAKEOFF, airborne and within
+        2 m of the take-off altitude; ``landed``: on the ground and IDLE (both as the step
+        left the vehicle, :func:`tick_conditions` for the whole fleet at once)."""
+        if climbed:
             self.statustext("Takeoff complete", 6)
             self.takeoff_done()
-        if self.landing and s.on_ground[i] and mode == ph.IDLE:
+        if landed and self.landing:
             self.landing = False
             if self.armed:
                 self.armed = False
@@ -572,8 +583,8 @@ class Autopilot:
         if lat is None or lon is None or not (-90.0 <= lat <= 90.0) or not (-180.0 <= lon <= 180.0):
             return None
         o = self.world.mission.origin
-        e, n, _ = geodetic_to_planning(lat, lon, o.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
-        x, y = float(e), float(n)
+        # one point: plain math (numpy's cost per call is most of a setpoint's handling)
+        x, y = scalar_planning_frame(o.lat_deg, o.lon_deg, o.alt_m).xy(lat, lon)
         if abs(x) > ABSURD_M or abs(y) > ABSURD_M:
             return None
         return x, y

@@ -30,7 +30,7 @@ from gcs_occupy.mission import Fault, Mission
 from gcs_occupy.model import planning_to_geodetic, theta_to_yaw
 from gcs_occupy.model.frames import planning_frame
 
-from .autopilot import Autopilot, make_autopilot
+from .autopilot import Autopilot, make_autopilot, tick_conditions
 from .faults import FaultPlan
 from .physics import FleetState
 from .referee import Judgement, Referee
@@ -253,9 +253,10 @@ class World:
         self.scene.step(dt_s)  # judgements and faults reported through _report
         t = self.t_s
         alive = self.state.alive
-        for ap, up in zip(self.autopilots, alive.tolist(), strict=True):
+        climbed, landed = tick_conditions(self.state)
+        for ap, up, c, g in zip(self.autopilots, alive.tolist(), climbed, landed, strict=True):
             if up:
-                ap.tick(t)
+                ap.tick(t, c, g)
         for name, idx in self.streams.due(t, self.state.alive):
             self.builders.build(name, idx, self.outbox)
 
