@@ -162,6 +162,7 @@ class Engagement:
         self.late_cycles = 0
         self.event_count = 0
         self._last_tracks: list[TrackState] = []
+        self._tracks_t = 0.0  # the time the last cycle asked the track table for
         # planned, not yet recorded: (decision, states, snapshots, t, target)
         self._planned: tuple[Decision, list[VehicleState], dict[int, VehicleSnapshot], float,
                              TrackState | None] | None = None
@@ -414,7 +415,7 @@ class Engagement:
     def _track_states(self, t_s: float) -> list[TrackState]:
         # Only the designated target reaches the planner; other tracks are shown and counted.
         engaged = self.tracks.engaged(t_s)
-        self.snapshot.tracks = [(e.track, e.age_s, e.coasting) for e in self.tracks.shown(t_s)]
+        self._tracks_t = t_s  # the shown tracks are for people: record() takes them
         out = [] if engaged is None else [TrackState(
             engaged.track.track_id, engaged.track.x_m, engaged.track.y_m, engaged.track.alt_m,
             engaged.track.theta_rad, engaged.track.v_mps, engaged.age_s)]
@@ -463,6 +464,8 @@ class Engagement:
         decision, states, snaps, t, target = self._planned
         self._planned = None
         self._bookkeep(decision, states, t, target)
+        self.snapshot.tracks = [(e.track, e.age_s, e.coasting)
+                                for e in self.tracks.shown(self._tracks_t)]
         self.snapshot.t_s, self.snapshot.wall_s = t, self.clock.wall_elapsed()
         self.snapshot.decision, self.snapshot.vehicles = decision, snaps
         self.snapshot.release_count, self.snapshot.loss_count = len(self.releases), len(

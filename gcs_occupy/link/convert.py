@@ -7,7 +7,6 @@ origin's altitude (AMSL minus the origin's AMSL), as autopilots report them.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -16,7 +15,7 @@ import numpy as np
 
 from ..mission import Origin
 from ..model import geodetic_to_planning, planning_to_geodetic, yaw_to_theta
-from ..model.frames import planning_frame
+from ..model.scalar_frame import ScalarFrame, scalar_planning_frame
 from ..protocol import DONE_NAME, JUDGEMENT_BY_WIRE, REFEREE_COMPID, Judgement
 
 # ADSB_VEHICLE flags
@@ -87,78 +86,13 @@ class Fix:
 
 
 SCALAR_POINTS = 16
-"""Up to this many points convert one by one with :class:`ScalarFrame` (numpy's cost per
+"""Up to this many points convert one by one with ``ScalarFrame`` (numpy's cost per
 call dominates a handful of points, the vehicles of one planning cycle); more at once with
 the vectorised frame."""
 
 
-class ScalarFrame:
-    """:class:`gcs_occupy.model.frames.PlanningFrame`'s conversions for one point at a time,
-    in plain floats and ``math``: the same formulas in the same order (agreeing to the last
-    few bits; tests/test_station_wire.py), without numpy's per-call cost."""
-
-    def __init__(self, lat0_deg: float, lon0_deg: float, alt0_m: float) -> None:
-        f = planning_frame(lat0_deg, lon0_deg, alt0_m)
-        self.alt0 = float(alt0_m)
-        self.a, self.b, self.E, self.E_sq = float(f.a), float(f.b), float(f.E), float(f.E_sq)
-        self.two_E, self.a_over_b = float(f.two_E), float(f.a_over_b)
-        self.b_over_a_sq, self.lim_pi2 = float(f.b_over_a_sq), float(f.lim_pi2)
-        self.x0, self.y0, self.z0 = float(f.x0), float(f.y0), float(f.z0)
-        self.cos_lat0, self.sin_lat0 = float(f.cos_lat0), float(f.sin_lat0)
-        self.cos_lon0, self.sin_lon0 = float(f.cos_lon0), float(f.sin_lon0)
-
-    def _enu(self, cos_lat: float, sin_lat: float, cos_lon: float, sin_lon: float,
-             n: float, alt: float) -> tuple[float, float, float]:
-        x1 = (n + alt) * cos_lat * cos_lon
-        y1 = (n + alt) * cos_lat * sin_lon
-        z1 = (n * self.b_over_a_sq + alt) * sin_lat
-        u, v, w = x1 - self.x0, y1 - self.y0, z1 - self.z0
-        t = self.cos_lon0 * u + self.sin_lon0 * v
-        east = -self.sin_lon0 * u + self.cos_lon0 * v
-        up = self.cos_lat0 * t + self.sin_lat0 * w
-        north = -self.sin_lat0 * t + self.cos_lat0 * w
-        return east, north, up
-
-    def xy(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """``PlanningFrame.xy`` of one point."""
-        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-        cos_lat, sin_lat, cos_lon, sin_lon = math.cos(lat), math.sin(lat), math.cos(lon), \
-            math.sin(lon)
-        n = self.a ** 2 / math.hypot(self.a * cos_lat, self.b * sin_lat)
-        _, _, up = self._enu(cos_lat, sin_lat, cos_lon, sin_lon, n, self.alt0)
-        x, y, _ = self._enu(cos_lat, sin_lat, cos_lon, sin_lon, n, self.alt0 - up)
-        return x, y
-
-    def latlon(self, east: float, north: float) -> tuple[float, float] | None:
-        """``PlanningFrame.latlon`` of one point; None where that one hands over to pymap3d
-        (on the polar axis, at the Earth's centre)."""
-        t = 0.0 - self.sin_lat0 * north
-        w = 0.0 + self.cos_lat0 * north
-        u = self.cos_lon0 * t - self.sin_lon0 * east
-        v = self.sin_lon0 * t + self.cos_lon0 * east
-        x, y, z = self.x0 + u, self.y0 + v, self.z0 + w
-        a, b, big_e, e_sq = self.a, self.b, self.E, self.E_sq
-        r = math.sqrt(x ** 2 + y ** 2 + z ** 2)
-        uu = math.sqrt(0.5 * (r ** 2 - e_sq) + 0.5 * math.hypot(r ** 2 - e_sq, self.two_E * z))
-        hxy = math.hypot(x, y)
-        if abs(uu) <= 1e-8 or abs(hxy) <= 1e-8:
-            return None
-        hu_e = math.hypot(uu, big_e)
-        beta = math.atan(hu_e / uu * z / hxy)
-        cos_beta = math.cos(beta)
-        beta = beta + ((b * uu - a * hu_e + e_sq) * math.sin(beta)) / (
-            a * hu_e * 1 / cos_beta - e_sq * cos_beta)
-        lat = math.atan(self.a_over_b * math.tan(beta))
-        if beta >= self.lim_pi2:
-            lat = math.pi / 2
-        elif beta <= -self.lim_pi2:
-            lat = -math.pi / 2
-        return math.degrees(lat), math.degrees(math.atan2(y, x))
-
-
-@functools.lru_cache(maxsize=16)
 def scalar_frame(origin: Origin) -> ScalarFrame:
-    return ScalarFrame(origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return scalar_planning_frame(origin.lat_deg, origin.lon_deg, origin.alt_m)
 
 
 def planning_xy(lats_deg: list[float], lons_deg: list[float], origin: Origin
