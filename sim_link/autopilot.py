@@ -157,6 +157,15 @@ def _cruise(m: Mission, u: Uav) -> float:
     return u.speed_mps
 
 
+def tick_conditions(s: ph.FleetState) -> tuple[list[bool], list[bool]]:
+    """What :meth:`Autopilot.tick` reads from the state, for every vehicle at once: climbed
+    (TAKEOFF, airborne, within 2 m of the take-off altitude) and landed (on the ground,
+    IDLE)."""
+    climbed = (s.mode == ph.TAKEOFF) & ~s.on_ground & (s.alt_m >= s.cmd_alt_m - 2.0)
+    landed = s.on_ground & (s.mode == ph.IDLE)
+    return climbed.tolist(), landed.tolist()
+
+
 class AutopilotHost(Protocol):
     """What an autopilot needs from the world around it (:class:`sim_link.world.World`)."""
 
@@ -486,13 +495,14 @@ class Autopilot:
 
     # -- timers -------------------------------------------------------------------------
 
-    def tick(self, t_s: float) -> None:
-        s, i = self.state, self.i
-        mode = int(s.mode[i])
-        if mode == ph.TAKEOFF and not s.on_ground[i] and s.alt_m[i] >= s.cmd_alt_m[i] - 2.0:
+    def tick(self, t_s: float, climbed: bool, landed: bool) -> None:
+        """The timers, once a physics step. ``climbed``: in TAKEOFF, airborne and within
+        2 m of the take-off altitude; ``landed``: on the ground and IDLE (both as the step
+        left the vehicle, :func:`tick_conditions` for the whole fleet at once)."""
+        if climbed:
             self.statustext("Takeoff complete", 6)
             self.takeoff_done()
-        if self.landing and s.on_ground[i] and mode == ph.IDLE:
+        if landed and self.landing:
             self.landing = False
             if self.armed:
                 self.armed = False
