@@ -1,22 +1,24 @@
 """Benchmark the bundled SITL fleet against a plain pymavlink loop, both in this run (figures).
 
-1. Fleet vs anchor (issue #9 item 4, goal <= 0.3x): N vehicles (default 254) at 50 Hz physics
-   with full telemetry (every default stream) in real time, a sink process listening on the
-   fleet's ports (one UDP port per vehicle, or ``--shared``: one port; ``--both``: each
-   arrangement in turn). The fleet's CPU (this process, user + system, % of one core) over a
-   window, then the anchor's over a window as long: a plain pymavlink loop, one
-   ``mavutil.mavlink_connection("udpout:...")`` per vehicle to the same ports, ticking at the
-   physics rate and sending, per vehicle, the same message types at the same rates as the
-   fleet did in its window (counted from what the fleet said; fields as the fleet last
-   filled them, ``time_boot_ms`` advanced), by ``conn.mav.send(MAVLink_<name>_message(...))``:
-   pymavlink's own encode and one ``sendto`` per message. Printed: each side's CPU and
-   messages per second, the ratio fleet / anchor, the load average before each window. The
-   anchor does no physics, so the ratio charges the fleet for everything it does.
+1. Fleet vs anchor (issue #9 item 4, goal <= 0.3x): N vehicles (default 254) at 50 Hz
+   physics with full telemetry (every default stream) in real time, a sink process
+   listening on the fleet's ports: one shared UDP port (as ``occupy run`` flies the bundled
+   fleet with its default pymavlink backend), then one UDP port per vehicle (the mavsdk
+   backend's, PX4's habit); ``--shared`` or ``--per-vehicle`` for one of them. The fleet's
+   CPU (this process, user + system, % of one core) over a window, then the anchor's over a
+   window as long: a plain pymavlink loop, one ``mavutil.mavlink_connection("udpout:...")``
+   per vehicle to the same ports, ticking at the physics rate and sending, per vehicle, the
+   same message types at the same rates as the fleet did in its window (counted from what
+   the fleet said; fields as the fleet last filled them, ``time_boot_ms`` advanced), by
+   ``conn.mav.send(MAVLink_<name>_message(...))``: pymavlink's own encode and one
+   ``sendto`` per message. Printed: each side's CPU and messages per second, the ratio
+   fleet / anchor, the load average before each window. The anchor does no physics, so
+   the ratio charges the fleet for everything it does.
 2. Speed (``--speed``): the paper's 3-vehicle mission with nothing listening, as fast as
    possible: mission time / wall time.
 
-    .venv/bin/python tools/bench_sim.py [--vehicles 254] [--seconds 8] [--shared|--both]
-        [--repeat 1] [--speed] [--profile]
+    .venv/bin/python tools/bench_sim.py [--vehicles 254] [--seconds 8]
+        [--shared|--per-vehicle] [--repeat 1] [--speed] [--profile]
 """
 
 from __future__ import annotations
@@ -293,8 +295,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--vehicles", type=int, default=254)
     ap.add_argument("--seconds", type=float, default=8.0)
-    ap.add_argument("--shared", action="store_true", help="all vehicles on one UDP port")
-    ap.add_argument("--both", action="store_true", help="per-vehicle ports, then shared")
+    which = ap.add_mutually_exclusive_group()
+    which.add_argument("--shared", action="store_true", help="only: one shared UDP port")
+    which.add_argument("--per-vehicle", action="store_true", help="only: a port per vehicle")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--speed", action="store_true", help="also the as-fast-as-possible run")
     ap.add_argument("--profile", action="store_true", help="cProfile the fleet's windows")
@@ -305,7 +308,8 @@ def main() -> int:
     print(f"bench_sim: python {sys.version.split()[0]}, {os.cpu_count()} cpus, load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; physics {PHYSICS_HZ:g} Hz, telemetry "
           f"{TELEMETRY_HZ:g} Hz + every default stream")
-    for shared in ((False, True) if args.both else (args.shared,)):
+    arrangements = [True] if args.shared else [False] if args.per_vehicle else [True, False]
+    for shared in arrangements:
         compare(args.vehicles, args.seconds, shared, args.repeat, args.profile)
     if args.speed:
         r = asyncio.run(_speed(20.0))
