@@ -48,6 +48,7 @@ from gcs_occupy.protocol import (
     REFEREE_COMPID,
     Judgement,
 )
+from gcs_occupy.wire import FramePacker
 
 from .transport import (
     Batch,
@@ -72,6 +73,7 @@ MAX_CATCHUP_STEPS = 50
 GCS_SYSID = 255
 """Only this system's grants move a lockstepped fleet (SYSID_MYGCS)."""
 _JUDGEMENTS = frozenset(j.value for j in Judgement)
+_PACKER = FramePacker()
 
 
 @dataclass(frozen=True)
@@ -324,18 +326,31 @@ class FleetRunner:
             return
         range_m = record.get("range_m")
         value = round(range_m) if isinstance(range_m, int | float) else 0
-        frame = self.referee_encoders[i].encode("NAMED_VALUE_INT", {
+        frame = self._referee_frame(i, {
             "time_boot_ms": round(float(record["t_s"]) * 1000.0) & 0xFFFFFFFF,
             "name": JUDGEMENT_WIRE[Judgement(kind)].encode("ascii"), "value": value})
         if frame is not None and self.link_of:
             self.link_of[i].send_frame(frame)
+
+    def _referee_frame(self, i: int, fields: dict[str, Any]) -> bytes | None:
+        """NAMED_VALUE_INT from vehicle ``i``'s referee component: packed directly
+        (gcs_occupy.wire) unless signed."""
+        encoder = self.referee_encoders[i]
+        if not encoder.signed:
+            mav = encoder.mav
+            frame = _PACKER.pack("NAMED_VALUE_INT", fields, mav.seq, mav.srcSystem,
+                                 REFEREE_COMPID)
+            if frame is not None:
+                mav.seq = (mav.seq + 1) & 0xFF
+                return frame
+        return encoder.encode("NAMED_VALUE_INT", fields)
 
     def mark(self) -> None:
         """The end of a granted step, on every link after all it produced."""
         w = self.world
         for ln in self.links:
             k = ln.indices[0]
-            frame = self.referee_encoders[k].encode("NAMED_VALUE_INT", {
+            frame = self._referee_frame(k, {
                 # rounded, not truncated: 0.1 * 3 steps is 0.30000000000000004 or 0.2999...
                 "time_boot_ms": round(w.t_s * 1000.0) & 0xFFFFFFFF,
                 "name": DONE_NAME.encode("ascii"),

@@ -60,9 +60,9 @@ class Track:
 
 def _enu(origin: Origin, lat_deg: float, lon_deg: float, alt_amsl_m: float
          ) -> tuple[float, float, float]:
-    x, y, alt = geodetic_to_planning(lat_deg, lon_deg, alt_amsl_m,
-                                     origin.lat_deg, origin.lon_deg, origin.alt_m)
-    return float(x), float(y), float(alt)
+    """One point in the planning frame (``geodetic_to_planning``, in plain math)."""
+    x, y = scalar_frame(origin).xy(lat_deg, lon_deg)
+    return x, y, alt_amsl_m - origin.alt_m
 
 
 @dataclass(frozen=True)
