@@ -41,6 +41,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from gcs_occupy.signing import SignatureCheck, shared_state, signing_key, timestamp_now
+from gcs_occupy.wire import FrameSplitter
 
 log = logging.getLogger(__name__)
 
@@ -529,14 +530,17 @@ class Receiver:
     def feed(self, data: bytes) -> None:
         c = self.counters
         c["rx_bytes"] += len(data)
-        try:
-            msgs = self.mav.parse_buffer(data)
-        except Exception:
-            c["rx_parser_error"] += 1
-            self._new_parser()
-            return
-        if not msgs:
-            return
+        msgs: list[Any] = []
+        if not self.mav.buf_len():  # nothing left over from earlier bytes
+            # The plain frames directly (gcs_occupy.wire); pymavlink from the first other one.
+            msgs, stop = _SPLITTER.split(data)
+            data = data[stop:]
+        if data:
+            try:
+                msgs += self.mav.parse_buffer(data) or []
+            except Exception:
+                c["rx_parser_error"] += 1
+                self._new_parser()
         for msg in msgs:
             try:
                 self._one(msg)
@@ -584,6 +588,7 @@ class Receiver:
         return False
 
 
+_SPLITTER = FrameSplitter(cls.msgname for cls in mavlink.mavlink_map.values())
 _VERDICT_COUNTER = {"ok": "rx_signed_ok", "unsigned": "rx_unsigned_rejected",
                     "bad_signature": "rx_badsig_rejected", "replay": "rx_replay_rejected",
                     "stale": "rx_stale_signature_rejected"}
