@@ -72,6 +72,11 @@ MIN_TARGET_SPEED_MPS = 0.1
 
 FloatArray = np.ndarray
 
+_SMALL_FLEET = 8
+"""Up to this many vehicles a step can run on Python floats (:meth:`FleetState._step_floats`):
+numpy's per-call cost is most of a small fleet's step."""
+_FLOAT_MODES = frozenset((CARROT, COURSE))
+
 
 @dataclass
 class UnicycleRow:
@@ -269,7 +274,14 @@ class FleetState:
             return None
         alive = self.alive
         mode = self.mode
-        present = set(mode.tolist())
+        modes = mode.tolist()
+        present = set(modes)
+        if (n <= _SMALL_FLEET and present <= _FLOAT_MODES and self.wind_xy_mps is None
+                and self.wind_est_xy_mps is None and self.bank_tau_s <= 0.0
+                and not self.on_ground.any() and alive.all()):
+            done, extra_row = self._step_floats(dt_s, extra, modes)
+            if done:
+                return extra_row
         x, y, theta, v = self.x_m, self.y_m, self.theta_rad, self.v_mps
         v_min = self.v_min_mps
         v_eff = np.maximum(v, v_min)
@@ -410,6 +422,75 @@ class FleetState:
             stopped = self.on_ground & (mode == LAND) & (self.v_mps <= 0.0)
             self.mode = np.where(stopped, IDLE, mode)
         return extra_row
+
+    def _step_floats(self, dt_s: float, extra: UnicycleRow | None, modes: list[int]
+                     ) -> tuple[bool, tuple[float, float, float, float] | None]:
+        """:meth:`step` for a small, live, airborne fleet in CARROT and COURSE modes, calm,
+        without roll dynamics: the same operations in the same order, on Python floats per
+        vehicle (IEEE arithmetic, Python's % is np.mod for floats), with numpy's own
+        transcendental functions over the fleet's columns (math's differ from numpy's in the
+        last bit for some inputs). False (nothing changed) when a vehicle would touch down:
+        the general step handles that."""
+        x, y, theta = self.x_m, self.y_m, self.theta_rad
+        xs, ys, ths, vs = x.tolist(), y.tolist(), theta.tolist(), self.v_mps.tolist()
+        v_min, v_max = self.v_min_mps.tolist(), self.v_max_mps.tolist()
+        a_max, climb_max = self.accel_max_mps2.tolist(), self.climb_max_mps.tolist()
+        tan_bank = np.tan(self.bank_max_rad).tolist()
+        course, speed_cmd = self.cmd_course_rad.tolist(), self.cmd_speed_mps.tolist()
+        alts, alt_cmd = self.alt_m.tolist(), self.cmd_alt_m.tolist()
+        ground_alt = self.ground_alt_m.tolist()
+        if CARROT in modes:
+            dx = self.cmd_x_m - x
+            dy = self.cmd_y_m - y
+            dist, bearing = np.hypot(dx, dy).tolist(), np.arctan2(dy, dx).tolist()
+            radius = self.cmd_radius_m.tolist()
+        cos_t, sin_t = np.cos(theta).tolist(), np.sin(theta).tolist()
+        nav_tau = self.nav_tau_s
+        two_pi, pi = TWO_PI, math.pi
+        out_x, out_y, out_th, out_v, out_alt, out_climb, out_u = [], [], [], [], [], [], []
+        for i, md in enumerate(modes):
+            v = vs[i]
+            vmin = v_min[i]
+            v_eff = max(v, vmin)
+            u_max = GRAVITY_MPS2 * tan_bank[i] / max(v_eff, 1e-6)
+            th = ths[i]
+            if md == CARROT:
+                desired = bearing[i] if dist[i] > radius[i] else course[i]
+            else:  # COURSE
+                desired = course[i]
+            error = (desired - th + pi) % two_pi
+            if error >= two_pi:
+                error = 0.0
+            error -= pi
+            u = 0.0 + min(max(error / nav_tau, -u_max), u_max)
+            uu = min(max(u, -u_max), u_max)
+            dv_max = a_max[i] * dt_s
+            new_v = min(max(v_eff + min(max(speed_cmd[i] - v_eff, -dv_max), dv_max), vmin),
+                        v_max[i])
+            step_m = dt_s * v_eff
+            new_theta = (th + dt_s * uu) % two_pi
+            if new_theta >= two_pi:
+                new_theta = 0.0
+            cmax = climb_max[i]
+            climb = min(max((alt_cmd[i] - alts[i]) / ALT_TAU_S, -cmax), cmax)
+            new_alt = alts[i] + climb * dt_s
+            if new_alt <= ground_alt[i] and climb < 0.0:
+                return False, None  # a touchdown: the general step
+            out_x.append(xs[i] + step_m * cos_t[i])
+            out_y.append(ys[i] + step_m * sin_t[i])
+            out_th.append(new_theta)
+            out_v.append(new_v)
+            out_alt.append(new_alt)
+            out_climb.append(climb)
+            out_u.append(uu)
+        extra_row = None if extra is None else _unicycle_row_step(extra, dt_s, False)
+        new_x, new_y = np.array(out_x), np.array(out_y)
+        self.distance_m += np.hypot(new_x - x, new_y - y)
+        self.x_m, self.y_m, self.theta_rad = new_x, new_y, np.array(out_th)
+        self.v_mps = np.array(out_v)
+        self.alt_m, self.climb_mps = np.array(out_alt), np.array(out_climb)
+        self.turn_rate_radps = np.array(out_u)
+        return True, extra_row
 
     def _bank_lag(self, u_cmd: FloatArray, v_eff: FloatArray, dt_s: float) -> FloatArray:
         """Roll dynamics: the bank angle moves toward the bank of the commanded turn rate

@@ -173,3 +173,54 @@ def test_world_step_is_deterministic() -> None:
         w.run_for(20.0)
         return float(w.state.x_m.sum()), w.target.y_m
     assert run() == run()
+
+
+_STATE = ("x_m", "y_m", "theta_rad", "v_mps", "alt_m", "climb_mps", "turn_rate_radps",
+          "on_ground", "alive", "mode", "arrived", "distance_m")
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_small_fleet_float_step_is_the_array_step_bit_for_bit(seed: int,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    """The Python-float step of a small airborne fleet (carrot and course targets) gives
+    exactly the numbers of the array step, through turns, speed and altitude changes, a
+    descent to the ground (handed to the array step) and a target row."""
+    rng = np.random.default_rng(seed)
+    fast, slow = _fleet(), _fleet()
+    n = fast.n
+    row = ph.UnicycleRow((0.0, 0.0, 1.0, 200.0), 250.0, 0.01, 100.0, 300.0, 5.0, 0.2)
+    rows: dict[str, list[object]] = {"fast": [], "slow": []}
+    used = {"floats": 0}
+    real = ph.FleetState._step_floats
+
+    def counted(self: ph.FleetState, *a: object) -> object:
+        done = real(self, *a)  # type: ignore[arg-type]
+        used["floats"] += bool(done[0])
+        return done
+
+    monkeypatch.setattr(ph.FleetState, "_step_floats", counted)
+    for k in range(600):
+        if k % 50 == 0:
+            for i in range(n):
+                course, speed = float(rng.uniform(-4.0, 4.0)), float(rng.uniform(0.0, 80.0))
+                alt = float(rng.choice([0.0, 50.0, 300.0]))
+                carrot = rng.random() < 0.7
+                dx, dy, capture = rng.uniform(-3e3, 3e3), rng.uniform(-3e3, 3e3), rng.uniform(
+                    1.0, 2e3)
+                for s in (fast, slow):
+                    if carrot:
+                        s.command_carrot(i, float(s.x_m[i] + dx), float(s.y_m[i] + dy),
+                                         course, float(capture))
+                    else:
+                        s.command_course(i, course)
+                    s.command_speed(i, speed)
+                    s.command_alt(i, alt)
+        rows["fast"].append(fast.step(0.05, ph.UnicycleRow(*vars(row).values())))
+        with monkeypatch.context() as m:
+            m.setattr(ph.FleetState, "_step_floats", lambda self, *a: (False, None))
+            rows["slow"].append(slow.step(0.05, ph.UnicycleRow(*vars(row).values())))
+        for name in _STATE:
+            assert np.array_equal(getattr(fast, name), getattr(slow, name)), (k, name)
+    assert rows["fast"] == rows["slow"]
+    assert used["floats"] > 300
