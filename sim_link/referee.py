@@ -30,6 +30,9 @@ from gcs_occupy.protocol import Judgement as Kind
 from .physics import FleetState
 from .target import Target
 
+_SMALL_FLEET = 16
+"""Up to this many vehicles the ranges are taken on Python floats."""
+
 ENEMY_REATTACK_S = 2.0
 """Seconds between two enemy shots."""
 
@@ -125,11 +128,24 @@ class Referee:
             self.track_s[:] = 0.0
             self.locked[:] = False
             return out
-        d = np.sqrt((state.x_m - target.x_m) ** 2 + (state.y_m - target.y_m) ** 2
-                    + (state.alt_m - target.alt_m) ** 2)
-        if not self.locked.any() and float(d.min()) > enemy.side.radar_range_m:
+        tx, ty, talt = target.x_m, target.y_m, target.alt_m
+        if state.x_m.shape[0] <= _SMALL_FLEET:
+            # The 3-D ranges on Python floats (IEEE arithmetic and a correctly rounded
+            # square root: numpy's values, without its per-call cost).
+            ranges = [math.sqrt((x - tx) * (x - tx) + (y - ty) * (y - ty)
+                                + (z - talt) * (z - talt))
+                      for x, y, z in zip(state.x_m.tolist(), state.y_m.tolist(),
+                                         state.alt_m.tolist(), strict=True)]
+            nearest = min(ranges, default=math.inf)
+        else:
+            d = np.sqrt((state.x_m - tx) ** 2 + (state.y_m - ty) ** 2
+                        + (state.alt_m - talt) ** 2)
+            nearest = float(d.min())
+        if not self.locked.any() and nearest > enemy.side.radar_range_m:
             self.track_s[:] = 0.0  # nobody within radar range: nothing to track
             return out
+        if state.x_m.shape[0] <= _SMALL_FLEET:
+            d = np.array(ranges)
         uav_xy = np.stack([state.x_m, state.y_m], axis=-1)
         m = radar_sector(uav_xy, np.array([target.x_m, target.y_m]), target.theta_rad,
                          enemy.radar_width_rad)
