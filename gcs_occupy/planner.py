@@ -100,7 +100,7 @@ from .model import (
     formation_slot,
     max_turn_rate,
     score_cycle,
-    situation_pair,
+    situation_pair_at_target,
     total_advantage,
     vsg_turn_rate,
     wrap_pi,
@@ -1002,19 +1002,17 @@ class Planner:
 
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
-        att = np.empty((hx.size, 4))
-        att[:, 0], att[:, 1], att[:, 2], att[:, 3] = hx, hy, hpsi, af.v_max_mps
-        tgt = np.array([0.0, 0.0, 0.0, target_v_mps])
-        ours, theirs = situation_pair(
-            att, tgt, (pr.ours_missile_range_m, pr.ours_radar_range_m),
+        s_hit, threat_hit = situation_pair_at_target(
+            hx, hy, hpsi, af.v_max_mps, target_v_mps,
+            (pr.ours_missile_range_m, pr.ours_radar_range_m),
             (pr.enemy_missile_range_m, pr.enemy_radar_range_m), pr.situation_weights,
             pr.enemy_situation_weights)
-        w_hit = total_advantage(self._relative_T(n), ours.S, pr.b1, pr.b2)
+        w_hit = total_advantage(self._relative_T(n), s_hit, pr.b1, pr.b2)
         # P of the hit point against this cycle's candidates (the same span as sc.P).
         lo, hi = sc.W_lo[sel], sc.W_hi[sel]
         span = np.where(hi > lo, hi - lo, 1.0)
         p_hit = np.minimum(np.maximum((w_hit - lo[rr]) / span[rr], 0.0), 1.0)  # np.clip
-        f_hit = pr.eta1 * w_hit - pr.eta3 * theirs.S
+        f_hit = pr.eta1 * w_hit - pr.eta3 * threat_hit
 
         ok = p_hit >= pr.p_release
         prev_q = prev[rr]

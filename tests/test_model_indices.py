@@ -20,6 +20,7 @@ from gcs_occupy.model import (
     situation_from_geometry,
     situation_index,
     situation_pair,
+    situation_pair_at_target,
     speed_advantage,
 )
 
@@ -386,3 +387,23 @@ def test_situation_pair_is_two_situation_index_calls(
         for name in ("Ta", "Tr", "Tv", "Tsd", "S"):
             assert np.array_equal(getattr(got, name), getattr(want, name)), name
             assert getattr(got, name).shape == (len(rows),)
+
+
+@pytest.mark.parametrize("target_v", [530.0, 400.0, 0.0])
+def test_situation_pair_at_target_is_situation_pair_bit_for_bit(target_v: float) -> None:
+    rng = np.random.default_rng(int(target_v))
+    ranges, target_ranges = (3000.0, 6000.0), (4000.0, 8000.0)
+    w, wt = (0.3, 0.2, 0.1, 0.4), (0.25, 0.25, 0.25, 0.25)
+    for n in (1, 2, 7, 60, 131):
+        x, y = rng.uniform(-12_000, 12_000, n), rng.uniform(-12_000, 12_000, n)
+        y[: n // 3] = 0.0  # on the target's axis, either side
+        x[0] = y[0] = 0.0  # on top of the target
+        psi = rng.uniform(-math.pi, math.pi, n)
+        att = np.column_stack([x, y, psi, np.full(n, 500.0)])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ours, theirs = situation_pair(att, np.array([0.0, 0.0, 0.0, target_v]), ranges,
+                                          target_ranges, w, wt)
+            s, threat = situation_pair_at_target(x, y, psi, 500.0, target_v, ranges,
+                                                 target_ranges, w, wt)
+        assert np.array_equal(s, ours.S, equal_nan=True)
+        assert np.array_equal(threat, theirs.S, equal_nan=True)

@@ -35,6 +35,7 @@ from .indices import (
     situation_from_geometry,
     situation_index,
     situation_pair,
+    situation_pair_at_target,
     speed_advantage,
 )
 from .scoring import (
@@ -96,6 +97,7 @@ __all__ = [
     "situation_from_geometry",
     "situation_index",
     "situation_pair",
+    "situation_pair_at_target",
     "speed_advantage",
     "theta_to_yaw",
     "time_to_reach",

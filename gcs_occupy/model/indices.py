@@ -227,3 +227,45 @@ def _pair_arrays(ranges_m: Any, defender_ranges_m: Any, weights: Any, defender_w
     for x in (rm, rr, w):
         x.flags.writeable = False
     return rm, rr, w
+
+
+def situation_pair_at_target(
+    x_m: FloatArray, y_m: FloatArray, theta_rad: FloatArray, v_mps: float,
+    target_v_mps: float, ranges_m: tuple[float, float],
+    target_ranges_m: tuple[float, float], weights: tuple[float, float, float, float],
+    target_weights: tuple[float, float, float, float],
+) -> tuple[FloatArray, FloatArray]:
+    """``S`` both ways of attackers at ``(x_m, y_m)`` (1-d arrays) heading ``theta_rad`` at
+    ``v_mps`` against a target at the origin heading 0 at ``target_v_mps`` (heights 0): what
+    :func:`situation_pair` gives as ``ours.S`` and ``theirs.S`` for those states, bit for bit
+    (the same operations on the same (2, m) rows, without its general-shape overhead)."""
+    m = np.shape(x_m)[0]
+    zero = np.zeros(m)
+    d_xy = np.empty((2, 2, m))  # [x, y] of defender - attacker, rows (ours, theirs)
+    np.subtract(zero, x_m, out=d_xy[0, 0])
+    np.subtract(x_m, zero, out=d_xy[0, 1])
+    np.subtract(zero, y_m, out=d_xy[1, 0])
+    np.subtract(y_m, zero, out=d_xy[1, 1])
+    distance = np.hypot(d_xy[0], d_xy[1])
+    xi = np.arctan2(d_xy[1], d_xy[0])
+    # aspect_angles: q = |wrap_pi(attacker heading - xi)|, phi = |wrap_pi(defender's - xi)|
+    ang = np.empty((2, 2, m))
+    np.subtract(theta_rad, xi[0], out=ang[0, 0])
+    np.subtract(zero, xi[1], out=ang[0, 1])
+    np.subtract(zero, xi[0], out=ang[1, 0])
+    np.subtract(theta_rad, xi[1], out=ang[1, 1])
+    ang = wrap_pi(ang)
+    ta = angle_advantage(ang[0], ang[1])
+    rm, rr, w = _pair_arrays((ranges_m[0], ranges_m[1]),
+                             (target_ranges_m[0], target_ranges_m[1]), weights,
+                             target_weights, 1)
+    # The speed ratios are one per row: Tv once per row, broadcast in the sum.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.divide(np.array([[target_v_mps], [v_mps]]),
+                          np.array([[v_mps], [target_v_mps]]))
+        tr = _range_advantage(distance, rm, rr)
+        tv = _speed_advantage(ratio)
+        tsd = _distance_advantage(distance, rm, rr, zero)
+    s = w[0] * ta + w[1] * tr + w[2] * tv + w[3] * tsd
+    return s[0], s[1]
+
