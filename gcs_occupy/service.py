@@ -162,6 +162,9 @@ class Engagement:
         self.late_cycles = 0
         self.event_count = 0
         self._last_tracks: list[TrackState] = []
+        # free running: when each vehicle's fix arrived, as the last plan read them
+        self._fix_t_planned: dict[int, float] = {}
+        self._fix_arrival: Callable[[], dict[int, float]] | None = None
         self._tracks_t = 0.0  # the time the last cycle asked the track table for
         # planned, not yet recorded: (decision, states, snapshots, t, target)
         self._planned: tuple[Decision, list[VehicleState], dict[int, VehicleSnapshot], float,
@@ -378,6 +381,37 @@ class Engagement:
             self.event({"event": "release_failed", "sysid": vehicle.sysid, "error": str(exc)})
 
     # -- the cycle --------------------------------------------------------------------
+    async def until_fresh(self, next_t: float, early_s: float, late_s: float) -> bool:
+        """Free running: wait until every live vehicle has a fix newer than those the last
+        plan read, from ``early_s`` before ``next_t`` (mission s) to ``late_s`` after it.
+        True: fresh telemetry; False: the deadline, or ``next_t`` itself with a backend that
+        cannot say (MAVSDK)."""
+        clock = self.clock
+        next_fix = getattr(self.backend, "next_fix", None)
+        earliest_t, deadline_t = next_t - early_s, next_t + late_s
+        if next_fix is None or self._fix_arrival is None:
+            await asyncio.sleep(max(next_t - clock.now(), 0.0) / clock.speedup)
+            return False
+        while True:
+            now = clock.now()
+            if now >= deadline_t:
+                return False
+            if now < earliest_t:
+                await asyncio.sleep((earliest_t - now) / clock.speedup)
+                continue
+            if self._telemetry_fresh():
+                return True
+            # resolved by the datagram that brings a fix: no poll, no extra task
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout((deadline_t - now) / clock.speedup):
+                    await next_fix()
+
+    def _telemetry_fresh(self) -> bool:
+        planned = self._fix_t_planned
+        arrived = self._fix_arrival() if self._fix_arrival is not None else {}
+        return all(t > planned.get(sysid, -math.inf) for sysid, t in arrived.items()
+                   if sysid in self.missiles and sysid not in self._lost)
+
     def _vehicle_states(self) -> tuple[list[VehicleState], dict[int, VehicleSnapshot]]:
         states, snaps = [], {}
         every = self.backend.snapshots()
@@ -444,6 +478,8 @@ class Engagement:
         :meth:`decide_outcome` reads is up to date. :meth:`record` must follow before the
         next plan (lockstep runs it after the grant, while the fleet steps)."""
         t = self.clock.now()
+        if self._fix_arrival is not None:
+            self._fix_t_planned = self._fix_arrival()
         states, snaps = self._vehicle_states()
         self.tracks.observe((v.x_m, v.y_m) for v in states if v.link_ok)
         tracks = self._track_states(t + self.lead_s)  # the target when the fleet flies it
@@ -990,6 +1026,8 @@ async def run_mission(options: RunOptions,
             except OSError as exc:
                 raise RunError(f"cannot open {url}: {exc.strerror or exc}") from None
         await run.backend.start()
+        if not clock.lockstep:  # free running: cycles start on fresh telemetry
+            run._fix_arrival = getattr(run.backend, "fix_arrival", None)
         if fleet is not None:
             await fleet.start()
             if isinstance(clock, MissionClock):
@@ -1058,9 +1096,13 @@ async def run_mission(options: RunOptions,
                     and isinstance(clock, MissionClock)):
                 lower_speedup(run, clock)
                 next_t = clock.now()
-            # A plain sleep (the loop re-checks ``stop`` each cycle): wait_for(stop.wait())
-            # would create and cancel a task every cycle.
-            await asyncio.sleep(max(next_t - clock.now(), 0.0) / clock.speedup)
+            # The next cycle starts as soon as every vehicle's next fix is in (from a tenth
+            # of a period early to a quarter late), so it plans on telemetry just received
+            # rather than up to a period old; the cycles then keep the telemetry's phase.
+            # Without one by then (a silent link, MAVSDK), on the period. The loop re-checks
+            # ``stop`` each cycle.
+            if await run.until_fresh(next_t, 0.1 * period, 0.25 * period):
+                next_t = clock.now()
     except Stopped:
         pass  # the outcome stays "interrupted"
     finally:

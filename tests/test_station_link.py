@@ -22,6 +22,8 @@ from gcs_occupy.link import transport as link_transport
 from gcs_occupy.link.quality import DEGRADED_LOSS, LinkQuality
 from gcs_occupy.link.station import LINK_LOST_S, GroundStation
 from gcs_occupy.mission import load_mission
+from gcs_occupy.record import RunRecorder
+from gcs_occupy.service import Engagement, RunOptions
 from sim_link.faults import make_fault
 from sim_link.fleet import run_fleet
 from sim_link.testing import free_udp_ports
@@ -181,6 +183,88 @@ async def test_the_mavsdk_backend_reports_real_gps_health_and_mode() -> None:
             assert snaps[1].loss_pct == 0.0  # the tlog relay sees every frame's number
         finally:
             await gcs.close()
+
+
+# -- free running: cycles on fresh telemetry --------------------------------------------------
+async def test_a_fix_wakes_whoever_waits_for_fresh_telemetry() -> None:
+    async with station(MissionClock(1.0)) as (gcs, ports):
+        peer = await MavPeer.open(ports[0])
+        await discovered(gcs, peer)
+        assert gcs.fix_arrival() == {}
+        waiter = gcs.next_fix()
+        assert gcs.next_fix() is waiter
+        peer.heartbeat()  # not a fix
+        await delivered(gcs, 1)
+        assert not waiter.done()
+        peer.position(0.5)
+        await asyncio.wait_for(waiter, 5.0)
+        arrived = gcs.fix_arrival()
+        assert list(arrived) == [1] and arrived[1] <= gcs.clock.now()
+        assert gcs.next_fix() is not waiter  # a new one for the next fix
+        peer.close()
+
+
+class _Telemetry:
+    """What Engagement.until_fresh reads of a backend: fix arrival times and a waiter."""
+
+    def __init__(self, sysids: list[int]) -> None:
+        self.arrival = dict.fromkeys(sysids, 0.0)
+        self.waiter: asyncio.Future[None] | None = None
+
+    def fix_arrival(self) -> dict[int, float]:
+        return dict(self.arrival)
+
+    def next_fix(self) -> asyncio.Future[None]:
+        if self.waiter is None or self.waiter.done():
+            self.waiter = asyncio.get_running_loop().create_future()
+        return self.waiter
+
+    def fix(self, sysid: int, t_s: float) -> None:
+        self.arrival[sysid] = t_s
+        if self.waiter is not None and not self.waiter.done():
+            self.waiter.set_result(None)
+
+
+async def test_a_free_running_cycle_starts_when_every_live_vehicle_has_a_new_fix(
+        tmp_path: Path) -> None:
+    mission = load_mission(PAPER_MISSION)
+    sysids = [u.sysid for u in mission.uavs]
+    clock = MissionClock(50.0)  # a period of 0.1 mission s is 2 ms of wall time
+    run = Engagement(mission, RunOptions(str(PAPER_MISSION)), RunRecorder(tmp_path), clock)
+    telemetry = _Telemetry(sysids)
+    run.backend, run._fix_arrival = telemetry, telemetry.fix_arrival
+    loop = asyncio.get_running_loop()
+
+    def plan_read_them() -> None:  # what plan() records
+        run._fix_t_planned = telemetry.fix_arrival()
+
+    # Every vehicle's next fix comes before the cycle is due: it starts on them, not later.
+    plan_read_them()
+    next_t = clock.now() + 0.1
+    for sysid in sysids:
+        loop.call_soon(telemetry.fix, sysid, clock.now())
+    assert await run.until_fresh(next_t, 0.1, 0.5)
+    # ... but never earlier than its window opens (no double-rate cycles on fast telemetry).
+    plan_read_them()
+    next_t = clock.now() + 0.2
+    for sysid in sysids:
+        telemetry.fix(sysid, clock.now() + 1e-6)
+    assert await run.until_fresh(next_t, 0.05, 0.5)
+    assert clock.now() >= next_t - 0.05
+    # One vehicle silent: the cycle waits for it until the deadline ...
+    plan_read_them()
+    next_t = clock.now() + 0.1
+    for sysid in sysids[1:]:
+        loop.call_soon(telemetry.fix, sysid, clock.now())
+    assert not await run.until_fresh(next_t, 0.1, 0.1)
+    assert clock.now() >= next_t + 0.1
+    # ... unless it is lost for good: the others' fixes are enough.
+    run._lost.add(sysids[0])
+    plan_read_them()
+    for sysid in sysids[1:]:
+        loop.call_soon(telemetry.fix, sysid, clock.now() + 1e-6)
+    assert await run.until_fresh(clock.now() + 0.1, 0.1, 0.5)
+    run.recorder.finish({}, "")
 
 
 # -- latency ---------------------------------------------------------------------------------

@@ -368,6 +368,7 @@ class GroundStation:
         self.marks: dict[int, float] = {}
         # (mission s, future): resolved once every link has marked that far
         self._mark_waiter: tuple[float, asyncio.Future[None]] | None = None
+        self._fix_waiter: asyncio.Future[None] | None = None
         self._grant_seq = 0
         self._handlers: dict[str, Callable[[Any, MavlinkVehicle | None, int], None]] = {
             "HEARTBEAT": self._on_heartbeat,
@@ -512,6 +513,19 @@ class GroundStation:
         if len(self.marks) < len(self.transports) or not self.marks:
             return None
         return min(self.marks.values())
+
+    def fix_arrival(self) -> dict[int, float]:
+        """When the last fix of each vehicle with a live link arrived (mission s)."""
+        return {sysid: v.fix_t for sysid, v in self.vehicles.items()
+                if v.link_ok and v.fix is not None}
+
+    def next_fix(self) -> asyncio.Future[None]:
+        """A future resolved by the next position fix to arrive (a free-running cycle
+        starts on fresh telemetry)."""
+        waiter = self._fix_waiter
+        if waiter is None or waiter.done():
+            waiter = self._fix_waiter = asyncio.get_running_loop().create_future()
+        return waiter
 
     def wait_marked(self, until_s: float) -> asyncio.Future[None]:
         """A future resolved when every link has marked ``until_s`` (within a microsecond),
@@ -839,6 +853,9 @@ class GroundStation:
             if fix is not None:
                 vehicle.fix = fix  # converted to the planning frame when read, in bulk
                 vehicle.fix_t = arrived
+                waiter = self._fix_waiter
+                if waiter is not None and not waiter.done():
+                    waiter.set_result(None)
 
     def _on_local_position(self, msg: Any, vehicle: MavlinkVehicle | None, compid: int
                            ) -> None:
