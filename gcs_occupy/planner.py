@@ -95,6 +95,7 @@ import numpy as np
 
 from .mission import Mission
 from .model import (
+    GRAVITY_MPS2,
     CycleScores,
     ScoringParams,
     formation_slot,
@@ -276,6 +277,9 @@ _SEP_HORIZON_S = 15.0
 _SEP_OFFSETS_RAD = np.radians([0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0, 90.0, -90.0])
 #: Wingman speed trim on the along-track slot error (1/s).
 _SLOT_SPEED_GAIN = 0.05
+#: Up to this many live UAVs the guidance runs on Python floats (numpy's per-call cost is
+#: most of a small fleet's cycle).
+_SMALL_FLEET = 16
 
 
 @dataclass(frozen=True)
@@ -329,6 +333,8 @@ class Planner:
         self._relative_Ts: dict[int, FloatArray] = {}
         self._gates: dict[tuple[float, float, float], FloatArray] = {}
         self._gate_turns: dict[float, tuple[float, float, float, float]] = {}
+        # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
+        self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -664,6 +670,8 @@ class Planner:
         gate / pseudo point / slot steering, one course-setpoint pass)."""
         p, af = self.mission.planner, self.mission.airframe
         n = len(live)
+        if n <= _SMALL_FLEET:
+            return self._guidance_floats(live, tasks, li, track, fleet, rel_t, sc, run, side)
         leader = live[li]
         target = np.array([track.x_m, track.y_m])
         h = np.array([math.cos(track.theta_rad), math.sin(track.theta_rad)])
@@ -726,6 +734,110 @@ class Planner:
         for i, t in enumerate(tasks):
             if t in ("hold", "takeoff"):
                 setpoints[i] = self._loiter(live[i], t)
+        return setpoints
+
+    def _guidance_floats(self, live: Sequence[VehicleState], tasks: Sequence[str], li: int,
+                         track: TrackState, fleet: FloatArray, rel_t: FloatArray,
+                         sc: CycleScores, run: _RunIn, side: float) -> list[Setpoint]:
+        """:meth:`_guidance` for a small fleet: the same operations in the same order on
+        Python floats per UAV (IEEE arithmetic; Python's % is np.mod), numpy's own
+        transcendental functions over the UAVs (math's differ from numpy's in the last bit for
+        some inputs), so the same setpoints bit for bit at a fraction of the calls."""
+        p, af = self.mission.planner, self.mission.airframe
+        n = len(live)
+        leader = live[li]
+        tx, ty = track.x_m, track.y_m
+        hc, hs = math.cos(track.theta_rad), math.sin(track.theta_rad)
+        lc, ls = -hs, hc  # left = (-h_y, h_x)
+        gate = self._gate(fleet[:, 3], track.v_mps, side)  # (2,) target frame
+        g0, g1 = float(gate[0]), float(gate[1])
+        gate_x, gate_y = tx + g0 * hc + g1 * lc, ty + g0 * hs + g1 * ls
+        far = (np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))).tolist()
+        pseudo = sc.pseudo_xy.tolist()
+        rows = fleet.tolist()
+        aim = [pseudo[i] if tasks[i] == "escape" else ([gate_x, gate_y] if far[i] else pseudo[i])
+               for i in range(n)]
+        pvx, pvy = track.v_mps * hc, track.v_mps * hs
+        point_vel = [(pvx, pvy)] * n
+        slot_rows = [i for i, t in enumerate(tasks) if t == "slot"]
+        if slot_rows:
+            slots = self._slots_xy([live[i] for i in slot_rows], leader).tolist()
+            lvx = leader.v_mps * math.cos(leader.theta_rad)
+            lvy = leader.v_mps * math.sin(leader.theta_rad)
+            for i, xy in zip(slot_rows, slots, strict=True):
+                aim[i] = xy
+                point_vel[i] = (lvx, lvy)
+        # VSG (vsg_turn_rate with u_max = max_turn_rate(v, bank_max), k = u_max)
+        g_tan = self._g_tan
+        u_max = [g_tan / max(r[3], 1e-6) for r in rows]
+        dx = [a[0] - r[0] for a, r in zip(aim, rows, strict=True)]
+        dy = [a[1] - r[1] for a, r in zip(aim, rows, strict=True)]
+        distance = np.hypot(dx, dy).tolist()
+        xi = np.arctan2(dy, dx).tolist()
+        off = [x - r[2] for x, r in zip(xi, rows, strict=True)]
+        sines = np.sin(xi + off).tolist()
+        cos_xi = np.cos(xi).tolist()
+        two_pi, pi = 2.0 * math.pi, math.pi
+        lead_s, gain, layer = p.course_lead_s, p.nav_gain, p.boundary_layer_rad
+        course, speed = [0.0] * n, [0.0] * n
+        for i, r in enumerate(rows):
+            um = u_max[i]
+            point_cross = sines[i] * point_vel[i][0] - cos_xi[i] * point_vel[i][1]
+            omega = (r[3] * sines[n + i] - point_cross) / distance[i] if distance[i] > 0.0 else 0.0
+            error = (off[i] + pi) % two_pi
+            error = (0.0 if error >= two_pi else error) - pi
+            u = gain * omega + um * min(max(error / layer, -1.0), 1.0)
+            course[i] = r[2] + min(max(u, -um), um) * lead_s
+            speed[i] = af.v_max_mps if tasks[i] == "escape" else self._cruise[live[i].sysid]
+        if slot_rows:
+            cos_t = np.cos(fleet[:, 2]).tolist()
+            sin_t = np.sin(fleet[:, 2]).tolist()
+            for i in slot_rows:
+                r = rows[i]
+                along = (aim[i][0] - r[0]) * cos_t[i] + (aim[i][1] - r[1]) * sin_t[i]
+                speed[i] = leader.v_mps + _SLOT_SPEED_GAIN * along
+        # Run-ins: turn toward the option's heading at its rate, hold speed through the turn
+        # (the prediction's turn radius), then top speed.
+        if "occupy" in tasks:
+            heading, fraction = run.heading.tolist(), run.fraction.tolist()
+            hit = run.hit_xy.tolist()
+            for i, t in enumerate(tasks):
+                if t != "occupy":
+                    continue
+                r = rows[i]
+                error = (track.theta_rad + heading[i] - r[2] + pi) % two_pi
+                error = (0.0 if error >= two_pi else error) - pi
+                rate = fraction[i] * u_max[i]
+                step = min(max(error, -rate * lead_s), rate * lead_s)
+                course[i] = r[2] + step
+                speed[i] = r[3] if abs(error) > math.radians(15.0) else af.v_max_mps
+                hx, hy = hit[i]
+                aim[i] = [tx + hx * hc + hy * lc, ty + hx * hs + hy * ls]
+        if "egress" in tasks:
+            away = np.arctan2(fleet[:, 1] - track.y_m, fleet[:, 0] - track.x_m).tolist()
+            for i, t in enumerate(tasks):
+                if t == "egress":
+                    course[i], speed[i] = away[i], af.v_max_mps
+        for i, t in enumerate(tasks):
+            if t == "course":  # no GPS: the present course at cruise speed, no aim point
+                course[i], speed[i] = rows[i][2], self._cruise[live[i].sysid]
+
+        # _courses on floats
+        v_lo, v_hi = af.v_min_mps, af.v_max_mps
+        carrot = p.carrot_time_s
+        speed = [min(max(v, v_lo), v_hi) for v in speed]
+        course = [c % two_pi for c in course]
+        cos_c, sin_c = np.cos(course).tolist(), np.sin(course).tolist()
+        setpoints = []
+        for i, (v, t) in enumerate(zip(live, tasks, strict=True)):
+            if t in ("hold", "takeoff"):
+                setpoints.append(self._loiter(v, t))
+                continue
+            lead = carrot * speed[i]
+            a = None if t in ("egress", "course") else (aim[i][0], aim[i][1])
+            setpoints.append(Setpoint(v.sysid, course[i], speed[i], self._alt[v.sysid],
+                                      (rows[i][0] + lead * cos_c[i],
+                                       rows[i][1] + lead * sin_c[i]), a, t))
         return setpoints
 
     def _deconflict(self, live: Sequence[VehicleState], setpoints: list[Setpoint],

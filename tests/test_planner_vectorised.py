@@ -367,3 +367,26 @@ def test_the_comparison_sees_a_small_difference() -> None:
         assert_same(sp, dataclasses.replace(sp, course_rad=1.0 + 1e-7))
     with pytest.raises(AssertionError):
         assert_same(sp, dataclasses.replace(sp, task="slot"))
+
+
+@pytest.mark.parametrize("n", [3, 12])
+def test_small_fleet_guidance_on_floats_is_the_array_guidance_bit_for_bit(
+        n: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Python-float guidance of a small fleet gives the array guidance's setpoints,
+    every float equal, on every cycle of a closed-loop run."""
+    import gcs_occupy.planner as planner_module
+    checked = Counter[str]()
+
+    class Both(Planner):
+        def _guidance(self, *args: Any) -> list[Setpoint]:
+            fast = Planner._guidance_floats(self, *args)
+            with monkeypatch.context() as m:
+                m.setattr(planner_module, "_SMALL_FLEET", 0)  # the array path
+                slow = Planner._guidance(self, *args)
+            assert fast == slow
+            checked.update(sp.task for sp in fast)
+            return fast
+
+    monkeypatch.setattr(engagement, "Planner", Both)
+    engagement.run_engagement(mission_of(n, tmp_path))
+    assert {"slot", "track", "occupy"} <= set(checked)
