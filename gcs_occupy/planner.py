@@ -858,6 +858,8 @@ class Planner:
         if n < 2:
             return setpoints
         safe = 2.0 * self.params.safe_distance_m
+        if n <= _SMALL_FLEET and not self._any_too_close(live, setpoints, order, safe):
+            return setpoints  # the usual case, told without the (n, O, n) arrays
         pos = np.array([[v.x_m, v.y_m] for v in live])
         course = np.array([sp.course_rad for sp in setpoints])
         speed = np.array([sp.speed_mps for sp in setpoints])
@@ -919,6 +921,33 @@ class Planner:
                 events.append(f"deconflict {sid}")
             self._deconflict_last_s[sid] = t_s
         return out
+
+    @staticmethod
+    def _any_too_close(live: Sequence[VehicleState], setpoints: Sequence[Setpoint],
+                       order: Sequence[int], safe_m: float) -> bool:
+        """Whether :meth:`_deconflict` has anybody to offset: some UAV not loitering whose
+        commanded velocity passes within ``safe_m`` of one settled before it, over the
+        look-ahead. Its zero-offset closest approaches, the same operations on Python floats
+        (numpy's cos, sin and hypot over the pairs), so the same answer."""
+        course = [sp.course_rad for sp in setpoints]
+        speed = [sp.speed_mps for sp in setpoints]
+        vel_x = [v * c for v, c in zip(speed, np.cos(course).tolist(), strict=True)]
+        vel_y = [v * s for v, s in zip(speed, np.sin(course).tolist(), strict=True)]
+        px: list[float] = []
+        py: list[float] = []
+        for k, i in enumerate(order):
+            if setpoints[i].loiter:
+                continue
+            vi = live[i]
+            for j in order[:k]:  # settled before i
+                vj = live[j]
+                dx, dy = vj.x_m - vi.x_m, vj.y_m - vi.y_m
+                vx, vy = vel_x[j] - vel_x[i], vel_y[j] - vel_y[i]
+                dv2 = max(vx * vx + vy * vy, 1e-9)
+                t = min(max(-(dx * vx + dy * vy) / dv2, 0.0), _SEP_HORIZON_S)
+                px.append(dx + vx * t)
+                py.append(dy + vy * t)
+        return bool(px) and bool((np.hypot(px, py) < safe_m).any())
 
     def _gate(self, v_mps: FloatArray, target_v_mps: float, side: float) -> FloatArray:
         """The TRACK gate in the target frame: the sector-edge pseudo point led by one turn.

@@ -390,3 +390,32 @@ def test_small_fleet_guidance_on_floats_is_the_array_guidance_bit_for_bit(
     monkeypatch.setattr(engagement, "Planner", Both)
     engagement.run_engagement(mission_of(n, tmp_path))
     assert {"slot", "track", "occupy"} <= set(checked)
+
+
+def test_the_quick_deconfliction_check_agrees_with_the_arrays(tmp_path: Path) -> None:
+    """Planner._any_too_close says whether the (n, O, n) pass would offset anybody: the same
+    answer in crowded and in spread scenes (and nothing changes when it says no)."""
+    mission = mission_of(12, tmp_path)
+    rng = np.random.default_rng(8)
+    answers = Counter[bool]()
+    for scene in range(200):
+        n = int(rng.integers(2, 13))
+        spread = float(rng.choice([2000.0, 8000.0, 40_000.0]))
+        live = [VehicleState(s + 1, float(rng.uniform(-spread, spread)),
+                             float(rng.uniform(-spread, spread)), 1000.0,
+                             float(rng.uniform(-math.pi, math.pi)), 450.0) for s in range(n)]
+        planner = Planner(mission)
+        setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
+                                     float(rng.uniform(300.0, 500.0)), "track", None)
+                     for v in live]
+        if scene % 4 == 0:
+            setpoints[int(rng.integers(n))] = planner._loiter(live[0])
+        order = [int(i) for i in rng.permutation(n)]
+        quick = Planner._any_too_close(live, setpoints, order, 2.0 * planner.params.safe_distance_m)
+        want = _ref_deconflict(Planner(mission), live, setpoints, order, 1.0, [])
+        if not quick:
+            assert want == setpoints  # nobody needed an offset
+        got = planner._deconflict(live, setpoints, order, 1.0, [])
+        assert_same(got, want, f"scene {scene}")
+        answers[quick] += 1
+    assert answers[True] > 20 and answers[False] > 20
