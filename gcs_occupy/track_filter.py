@@ -176,14 +176,15 @@ class ImmFilter:
         if self.t_s is None:
             raise ValueError("no report yet")
         dt = max(t_s - self.t_s, 0.0)
-        cv = self.x[CV].copy()
-        cv[0] += dt * cv[2]
-        cv[1] += dt * cv[3]
-        ct = _ct_mean(self.x[CT], dt)
-        est = self.mu[CV] * cv + self.mu[CT] * ct
-        return (float(est[0]), float(est[1]),
-                math.atan2(float(est[3]), float(est[2])) % (2.0 * math.pi),
-                math.hypot(float(est[2]), float(est[3])))
+        # On Python floats: the same IEEE operations as on the state's rows.
+        (cx, cy, cvx, cvy, _), ct_row = self.x.tolist()
+        cx += dt * cvx
+        cy += dt * cvy
+        tx, ty, tvx, tvy = _ct_position_velocity(ct_row, dt)
+        mu_cv, mu_ct = self.mu.tolist()
+        ex, ey = mu_cv * cx + mu_ct * tx, mu_cv * cy + mu_ct * ty
+        evx, evy = mu_cv * cvx + mu_ct * tvx, mu_cv * cvy + mu_ct * tvy
+        return (ex, ey, math.atan2(evy, evx) % (2.0 * math.pi), math.hypot(evx, evy))
 
 
 def _accel_noise(accel_mps2: float, dt: float) -> FloatArray:
@@ -205,8 +206,12 @@ def _ct_coefficients(w: float, dt: float) -> tuple[float, float, float, float]:
     return s / w, (1.0 - c) / w, (dt * c * w - s) / (w * w), (dt * s * w - (1.0 - c)) / (w * w)
 
 
-def _ct_mean(x: FloatArray, dt: float) -> FloatArray:
-    return _ct_step(x, dt)[0]
+def _ct_position_velocity(x: list[float], dt: float) -> tuple[float, float, float, float]:
+    """:func:`_ct_mean`'s position and velocity, on floats (no Jacobian)."""
+    px, py, vx, vy, w = x
+    sw, cw, _, _ = _ct_coefficients(w, dt)
+    s, c = math.sin(w * dt), math.cos(w * dt)
+    return (px + sw * vx - cw * vy, py + cw * vx + sw * vy, c * vx - s * vy, s * vx + c * vy)
 
 
 def _ct_step(x: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
