@@ -653,13 +653,13 @@ class Planner:
         pseudo, best_xy = sc.pseudo_xy.tolist(), sc.best_xy.tolist()
         hit_w = (target[:2] + run.hit_xy[:, :1] * h + run.hit_xy[:, 1:] * left).tolist()
         ok, hit_p = run.ok.tolist(), run.hit_P.tolist()
-        uavs = [UavDecision(
-            sysid=v.sysid, role="leader" if i == li else "wingman", task=tasks[i],
-            **{name: col[i] for name, col in cols.items()},
-            pseudo_xy_m=(pseudo[i][0], pseudo[i][1]), best_xy_m=(best_xy[i][0], best_xy[i][1]),
-            placeholder_xy_m=(hit_w[i][0], hit_w[i][1]) if ok[i] else None,
-            placeholder_P=hit_p[i] if ok[i] else math.nan,
-        ) for i, v in enumerate(live)]
+        # Positional, in UavDecision's field order (_UAV_COLUMNS between task and pseudo_xy_m).
+        uavs = [UavDecision(*(
+            v.sysid, "leader" if i == li else "wingman", tasks[i], *values,
+            (pseudo[i][0], pseudo[i][1]), (best_xy[i][0], best_xy[i][1]),
+            (hit_w[i][0], hit_w[i][1]) if ok[i] else None, hit_p[i] if ok[i] else math.nan))
+            for i, (v, values) in enumerate(zip(live, zip(*cols.values(), strict=True),
+                                                strict=True))]
         return Decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
                         tuple(setpoints), tuple(releases), tuple(events))
 
@@ -1194,6 +1194,8 @@ class Planner:
         if t_s - self._last_release_s < self.mission.planner.release_interval_s:
             return []
         ours = self.mission.ours
+        if not any(d <= ours.missile_range_m for d in sc.distance_m.tolist()):
+            return []  # the usual case: nobody in missile range
         xy_theta = np.array([[v.x_m, v.y_m, v.theta_rad] for v in live])
         los = np.arctan2(track.y_m - xy_theta[:, 1], track.x_m - xy_theta[:, 0])
         boresight = np.abs(wrap_pi(los - xy_theta[:, 2]))

@@ -390,3 +390,16 @@ def test_set_weights_changes_the_objective_and_rejects_bad_values(mission):
         planner.set_weights(eta1=-1.0)
     d = planner.plan(initial_vehicles(mission), [initial_track(mission)], 0.0)
     assert any(e.startswith("weights ") for e in d.events)
+
+
+def test_uav_decision_fields_follow_the_score_columns() -> None:
+    """The planner builds UavDecision positionally: the scores' columns sit between task and
+    pseudo_xy_m, in their order."""
+    import dataclasses
+
+    from gcs_occupy.planner import _UAV_COLUMNS, UavDecision
+    names = [f.name for f in dataclasses.fields(UavDecision)]
+    assert names[:3] == ["sysid", "role", "task"]
+    assert names[3:3 + len(_UAV_COLUMNS)] == list(_UAV_COLUMNS)
+    assert names[3 + len(_UAV_COLUMNS):] == ["pseudo_xy_m", "best_xy_m", "placeholder_xy_m",
+                                             "placeholder_P"]
