@@ -70,6 +70,10 @@ LINK_KINDS = ("udp", "tcp", "shared")
 DEFAULT_BASE = {"udp": 14540, "tcp": 5760, "shared": 14550}
 MAX_CATCHUP_STEPS = 50
 """Physics steps run back to back before yielding to the event loop."""
+MAX_QUIET_S = 0.1
+"""Free running, the world steps in runs up to the next telemetry due (a wake-up per step
+cost more than the steps: 254 vehicles 6 % of a core, 4 % this way), at most this many
+mission seconds apart; input first brings it up to the wall clock."""
 GCS_SYSID = 255
 """Only this system's grants move a lockstepped fleet (SYSID_MYGCS)."""
 _JUDGEMENTS = frozenset(j.value for j in Judgement)
@@ -149,6 +153,9 @@ class FleetRunner:
         self._delay_in: list[tuple[float, int, int, Any]] = []
         self._seq = itertools.count()
         self._task: asyncio.Task[None] | None = None
+        self._paced = False  # free running at a finite speed-up (_advance paces the world)
+        self._wall0 = clock()
+        self._t0 = 0.0
         self._stopping = asyncio.Event()
         self._wake = asyncio.Event()
         self.cpu_s = 0.0
@@ -188,6 +195,7 @@ class FleetRunner:
             self.link_of = list(self.links)
         try:
             for ln in self.links:
+                ln.before_input = self._catch_up
                 ln.on_input = self._input_done
                 await ln.start()
         except BaseException:
@@ -435,18 +443,18 @@ class FleetRunner:
             await self._run_lockstep()
             return
         w = self.world
-        dt = w.dt_s
         wall0 = self.clock()
-        t0 = w.t_s
         cpu0 = time.process_time()
         pace = w.speedup
+        self._wall0, self._t0 = wall0, w.t_s
         try:
             while not self._stopping.is_set():
                 if w.speedup != pace:  # SIM_SPEEDUP set: new pace from here, no jump
                     pace = w.speedup
                     self.speedup = math.inf if pace <= 0 else pace
-                    wall0, t0 = self.clock(), w.t_s
+                    self._wall0, self._t0 = self.clock(), w.t_s
                 if math.isinf(self.speedup):
+                    self._paced = False
                     for _ in range(MAX_CATCHUP_STEPS // 5):
                         w.step()
                         if self._delay_in or self._delay_out:
@@ -456,26 +464,52 @@ class FleetRunner:
                     self.flush()
                     await asyncio.sleep(0)
                     continue
-                now = self.clock()
-                target = t0 + (now - wall0) * self.speedup
-                steps = 0
-                while w.t_s + dt * 0.5 <= target and steps < MAX_CATCHUP_STEPS:
-                    w.step()
-                    if self._delay_in or self._delay_out:
-                        self._release_delayed()
-                    steps += 1
-                if steps:
+                self._paced = True
+                if self._advance():
                     self.flush()
-                if w.t_s + dt * 0.5 <= target:
-                    # Too far behind: drop the backlog rather than spiral.
-                    self.overruns += 1
-                    wall0, t0 = self.clock(), w.t_s
-                next_wall = wall0 + (w.t_s + dt - t0) / self.speedup
+                # Asleep until the next step with something to say unprompted (input wakes
+                # the loop and first steps the world up to its arrival: _catch_up).
+                next_wall = self._wall0 + (self._next_output_t() - self._t0) / self.speedup
                 delay = next_wall - self.clock()
                 await asyncio.sleep(max(0.0, delay))
         finally:
             self.cpu_s = time.process_time() - cpu0
             self.wall_s = self.clock() - wall0
+
+    def _advance(self) -> int:
+        """Free running: step the world up to the mission time the wall clock says (at most
+        MAX_CATCHUP_STEPS; further behind, the backlog is dropped rather than spiral)."""
+        w = self.world
+        dt = w.dt_s
+        target = self._t0 + (self.clock() - self._wall0) * self.speedup
+        steps = 0
+        while w.t_s + dt * 0.5 <= target and steps < MAX_CATCHUP_STEPS:
+            w.step()
+            if self._delay_in or self._delay_out:
+                self._release_delayed()
+            steps += 1
+        if w.t_s + dt * 0.5 <= target:
+            self.overruns += 1
+            self._wall0, self._t0 = self.clock(), w.t_s
+        return steps
+
+    def _catch_up(self) -> None:
+        """Before input is handed to the world: its steps up to now, so a command takes
+        effect at the mission time it arrived (their output goes with the replies)."""
+        if self._paced and not self._stopping.is_set():
+            self._advance()
+
+    def _next_output_t(self) -> float:
+        """The mission time of the next step that says something without being asked: the
+        next stream due or delayed frame released, at most MAX_QUIET_S ahead (then what
+        the steps between decided, a take-off complete or a judgement, goes out)."""
+        w = self.world
+        wake = min(w.streams.earliest_s, w.t_s + MAX_QUIET_S)
+        if self._delay_in:
+            wake = min(wake, self._delay_in[0][0])
+        if self._delay_out:
+            wake = min(wake, self._delay_out[0][0])
+        return max(w.t_s + w.dt_s, wake)
 
     # -- figures ------------------------------------------------------------------------
 

@@ -627,6 +627,9 @@ class Link:
         self.counters: Counter[str] = Counter()
         self._deliver_local = deliver
         self.key = key
+        # before_input: called before a read's bytes are parsed (the fleet brings its world
+        # up to the wall clock first, so input lands at its mission time); on_input after.
+        self.before_input: Callable[[], None] | None = None
         self.on_input: Callable[[], None] | None = None
 
     def _deliver(self, local_k: int, msg: Any) -> None:
@@ -708,6 +711,8 @@ class UdpLink(Link):
 
     def _readable(self) -> None:
         assert self.sock is not None
+        if self.before_input is not None:
+            self.before_input()
         for _ in range(256):
             try:
                 data, addr = self.sock.recvfrom(65536)
@@ -814,6 +819,8 @@ class TcpLink(Link):
                 data = await reader.read(65536)
                 if not data:
                     break
+                if self.before_input is not None:
+                    self.before_input()
                 receiver.feed(data)
                 if self.on_input is not None:
                     self.on_input()
