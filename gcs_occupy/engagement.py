@@ -183,7 +183,7 @@ class _View:
         if t + _EPS_S >= self.next_adsb_s:
             self.next_adsb_s = max(self.next_adsb_s + self.adsb_dt_s, t)
             tg, s = sc.target, sc.state
-            if not tg.alive or not bool(s.alive.any()):
+            if not tg.alive or not np.count_nonzero(s.alive):
                 return
             live = s.alive
             d = np.hypot(s.x_m[live] - tg.x_m, s.y_m[live] - tg.y_m)

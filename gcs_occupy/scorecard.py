@@ -85,7 +85,7 @@ def exposed(xyz_m: FloatArray, alive: BoolArray, target: Sequence[float], radar_
     tx, ty, tth, talt = target
     d2 = ((xyz_m[:, 0] - tx) ** 2 + (xyz_m[:, 1] - ty) ** 2 + (xyz_m[:, 2] - talt) ** 2)
     near = alive & (d2 <= radar_range_m * radar_range_m)
-    if not near.any():
+    if not np.count_nonzero(near):
         return near  # the usual case, and no sector test needed
     m = radar_sector(xyz_m[:, :2], np.array([tx, ty]), tth, radar_width_rad)
     inside: BoolArray = near & (np.asarray(m) != 0.0)
@@ -94,7 +94,7 @@ def exposed(xyz_m: FloatArray, alive: BoolArray, target: Sequence[float], radar_
 
 def min_separation_m(xyz_m: FloatArray, alive: BoolArray) -> float:
     """Smallest 3-D distance between two live UAVs (inf with fewer than two)."""
-    p = xyz_m[alive]
+    p = xyz_m if np.count_nonzero(alive) == alive.shape[0] else xyz_m[alive]
     n = p.shape[0]
     if n < 2:
         return math.inf
@@ -322,13 +322,13 @@ class RunScore:
         if sep < self.min_separation_m:
             self.min_separation_m = sep
         if target is None:
-            if self.stretch_s.any():
+            if np.count_nonzero(self.stretch_s):
                 self.stretch_s[:] = 0.0
             return
         now = (exposed(xyz_m, alive, target, self.radar_range_m, self.radar_width_rad)
                if exposed_now is None else exposed_now)
-        if not now.any():
-            if self.stretch_s.any():
+        if not np.count_nonzero(now):
+            if np.count_nonzero(self.stretch_s):
                 self.stretch_s[:] = 0.0
             return
         self.exposure_s[now] += dt_s

@@ -278,7 +278,7 @@ class FleetState:
         present = set(modes)
         if (n <= _SMALL_FLEET and present <= _FLOAT_MODES and self.wind_xy_mps is None
                 and self.wind_est_xy_mps is None and self.bank_tau_s <= 0.0
-                and not self.on_ground.any() and alive.all()):
+                and not np.count_nonzero(self.on_ground) and np.count_nonzero(alive) == n):
             done, extra_row = self._step_floats(dt_s, extra, modes)
             if done:
                 return extra_row

@@ -141,7 +141,7 @@ class Referee:
             d = np.sqrt((state.x_m - tx) ** 2 + (state.y_m - ty) ** 2
                         + (state.alt_m - talt) ** 2)
             nearest = float(d.min())
-        if not self.locked.any() and nearest > enemy.side.radar_range_m:
+        if not np.count_nonzero(self.locked) and nearest > enemy.side.radar_range_m:
             self.track_s[:] = 0.0  # nobody within radar range: nothing to track
             return out
         if state.x_m.shape[0] <= _SMALL_FLEET:

@@ -165,7 +165,7 @@ class Scene:
         """The reported position's error, this step, of every vehicle with a GPS fault."""
         err = self.gps_error_xy_m
         bad = self.gps_bad
-        if err is None or not bad.any():
+        if err is None or not np.count_nonzero(bad):
             return
         mode = self.realism.gps_fault_mode
         if mode == "noise":
@@ -183,7 +183,7 @@ class Scene:
         """Every vehicle's position as its navigation reports it: the truth, plus the GPS
         error while a fault degrades it."""
         s, err = self.state, self.gps_error_xy_m
-        if err is None or not self.gps_bad.any():
+        if err is None or not np.count_nonzero(self.gps_bad):
             return s.x_m, s.y_m
         return s.x_m + err[:, 0], s.y_m + err[:, 1]
 
