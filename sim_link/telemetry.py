@@ -1,8 +1,11 @@
 """Packet builders: fleet state -> outbound messages as data, and the stream schedule.
 
 An outbound message is ``(index, name, fields)``: the vehicle's index in the fleet, the
-MAVLink message name and a dict of the pymavlink constructor's keyword arguments. The
-transport encodes it; nothing here touches sockets, so the builders are testable as is.
+MAVLink message name and a mapping of the pymavlink constructor's keyword arguments. Streamed
+telemetry is built for every vehicle due at once and leaves as one
+:class:`~sim_link.transport.Batch` per message type (the fields as columns, the payloads
+packed as one numpy record array; ``Batch.messages()`` gives the same messages one by one).
+The transport encodes them; nothing here touches sockets, so the builders are testable as is.
 
 :class:`Streams` keeps, per vehicle and message, the interval (seconds, ``inf`` = off)
 and the next due time as ``(n_streams, n_vehicles)`` numpy arrays, so finding what is due

@@ -2,7 +2,11 @@
 
 The only module that turns outbound data ``(index, name, fields)`` into bytes and bytes
 into pymavlink messages. One :class:`Encoder` per vehicle (its own ``MAVLink`` object with
-the vehicle's sysid, component 1, sequence numbers and, with a key, MAVLink 2 signing).
+the vehicle's sysid, component 1, sequence numbers and, with a key, MAVLink 2 signing),
+gathered in an :class:`EncoderSet` whose arrays let :func:`encode_batch` frame a
+:class:`Batch` (one message type for many vehicles, payloads packed by :class:`Packer` in
+pymavlink's own layout) with headers and X.25 CRCs computed as arrays: pymavlink's bytes,
+without a Python call per frame. Signed frames always go through pymavlink.
 Encoded frames are coalesced into datagrams of at most ``MAX_DATAGRAM`` bytes, the way
 PX4 fills its UDP buffers, and sent from non-blocking sockets.
 
