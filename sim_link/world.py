@@ -80,6 +80,8 @@ class World:
         self._warned: set[str] = set()
         self.link_stats_fn: Callable[[int], tuple[int, int]] | None = None
         self._adsb_t = -1.0
+        self._home_geo: dict[int, tuple[tuple[float, float, float],
+                                        tuple[float, float, float]]] = {}
         self._adsb: dict[str, Any] = {}
         self.autopilots: list[Autopilot] = [
             make_autopilot(self, k, u, flavour) for k, u in enumerate(mission.uavs)
@@ -222,8 +224,12 @@ class World:
         return float(lat), float(lon), float(amsl)
 
     def home_geodetic(self, i: int) -> tuple[float, float, float]:
-        return self.to_geodetic(float(self.home_x_m[i]), float(self.home_y_m[i]),
-                                float(self.home_alt_m[i]))
+        """Vehicle ``i``'s home as (lat, lon, amsl), converted once per home it has."""
+        home = (float(self.home_x_m[i]), float(self.home_y_m[i]), float(self.home_alt_m[i]))
+        cached = self._home_geo.get(i)
+        if cached is None or cached[0] != home:
+            cached = self._home_geo[i] = (home, self.to_geodetic(*home))
+        return cached[1]
 
     def adsb_fields(self) -> tuple[int, dict[str, Any]] | None:
         """The scene's report of the target as ADSB_VEHICLE fields (shared by every
