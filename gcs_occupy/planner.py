@@ -291,15 +291,17 @@ class _RunIn:
     hit_P: FloatArray  # (n,)
 
 
-def _arc_planes(psi: FloatArray, psi0: FloatArray, radius: FloatArray) -> FloatArray:
-    """(..., 4, K) planes of a turn at heading ``psi`` (..., K) from ``psi0``: its x and y
-    offsets ``radius (sin psi - sin psi0)``, ``radius (cos psi0 - cos psi)``, cos and sin."""
+def _arc_planes(psi: FloatArray, sin_psi0: FloatArray, cos_psi0: FloatArray,
+                radius: FloatArray) -> FloatArray:
+    """(..., 4, K) planes of a turn at heading ``psi`` (..., K) from ``psi0`` (its sine and
+    cosine given): its x and y offsets ``radius (sin psi - sin psi0)``,
+    ``radius (cos psi0 - cos psi)``, cos and sin."""
     out = np.empty((*psi.shape[:-1], 4, psi.shape[-1]))
     cos, sin = out[..., 2, :], out[..., 3, :]
     np.cos(psi, out=cos)
     np.sin(psi, out=sin)
-    np.multiply(radius, np.subtract(sin, np.sin(psi0)), out=out[..., 0, :])
-    np.multiply(radius, np.subtract(np.cos(psi0), cos), out=out[..., 1, :])
+    np.multiply(radius, np.subtract(sin, sin_psi0), out=out[..., 0, :])
+    np.multiply(radius, np.subtract(cos_psi0, cos), out=out[..., 1, :])
     return out
 
 
@@ -333,6 +335,7 @@ class Planner:
         self._relative_Ts: dict[int, FloatArray] = {}
         self._gates: dict[tuple[float, float, float], FloatArray] = {}
         self._gate_turns: dict[float, tuple[float, float, float, float]] = {}
+        self._fans: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
         # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
         self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
 
@@ -1012,8 +1015,13 @@ class Planner:
         mission, af, e, pr = self.mission, self.mission.airframe, self.mission.enemy, self.params
         rel_xy, psi0, v_mps, prev = rel_xy[sel], psi0[sel], v_mps[sel], prev[sel]
         s = sel.size
-        heading = -side * _OPT_HEADING  # toward the track: sin(heading) has the sign of -side
-        cos_h, sin_h = np.cos(heading), np.sin(heading)
+        fan = self._fans.get(side)
+        if fan is None:  # the options' headings toward the track: fixed per side
+            heading = -side * _OPT_HEADING  # sin(heading) has the sign of -side
+            fan = self._fans[side] = (heading, np.cos(heading), np.sin(heading))
+            for a in fan:
+                a.flags.writeable = False
+        heading, cos_h, sin_h = fan
         u_max = max_turn_rate(v_mps, af.bank_max_rad)
         rate = _OPT_FRACTION[None, :] * u_max[:, None]  # (s, J)
         t = _PREDICT_T[None, None, :]
@@ -1035,8 +1043,10 @@ class Planner:
             rate_row = np.cumsum(used)[rate_row] - 1  # into the rows kept
         w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
                   * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)[:, rows_used]  # (s, R, 1)
-        table = _arc_planes(p0 + w_rate * t, p0, v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
-        end = _arc_planes(p0 + w[..., None] * tau[..., None], p0,
+        sin0, cos0 = np.sin(p0), np.cos(p0)
+        table = _arc_planes(p0 + w_rate * t, sin0, cos0,
+                            v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
+        end = _arc_planes(p0 + w[..., None] * tau[..., None], sin0, cos0,
                           v_mps[:, None, None] / w[..., None])  # (s, J, 4, 1)
         end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
         end[:, :, 3, 0] = sin_h
