@@ -476,19 +476,23 @@ class FleetRunner:
             self.cpu_s = time.process_time() - cpu0
             self.wall_s = self.clock() - wall0
 
-    def _advance(self) -> int:
+    def _advance(self, ahead_steps: float = 0.5) -> int:
         """Free running: step the world up to the mission time the wall clock says (at most
-        MAX_CATCHUP_STEPS; further behind, the backlog is dropped rather than spiral)."""
+        MAX_CATCHUP_STEPS; further behind, the backlog is dropped rather than spiral), a
+        step taken when the clock is within ``ahead_steps`` of it (the loop wakes on time,
+        so half a step absorbs timer jitter; input takes none: it must not pull telemetry
+        ahead of its time)."""
         w = self.world
         dt = w.dt_s
         target = self._t0 + (self.clock() - self._wall0) * self.speedup
+        ahead = dt * ahead_steps + 1e-9
         steps = 0
-        while w.t_s + dt * 0.5 <= target and steps < MAX_CATCHUP_STEPS:
+        while w.t_s + dt - ahead <= target and steps < MAX_CATCHUP_STEPS:
             w.step()
             if self._delay_in or self._delay_out:
                 self._release_delayed()
             steps += 1
-        if w.t_s + dt * 0.5 <= target:
+        if steps >= MAX_CATCHUP_STEPS and w.t_s + dt - ahead <= target:
             self.overruns += 1
             self._wall0, self._t0 = self.clock(), w.t_s
         return steps
@@ -497,7 +501,7 @@ class FleetRunner:
         """Before input is handed to the world: its steps up to now, so a command takes
         effect at the mission time it arrived (their output goes with the replies)."""
         if self._paced and not self._stopping.is_set():
-            self._advance()
+            self._advance(ahead_steps=0.0)
 
     def _next_output_t(self) -> float:
         """The mission time of the next step that says something without being asked: the
