@@ -190,6 +190,7 @@ class TrackTable:
         self.evicted = 0
         self.expired = 0
         self.superseded = 0  # older than the report already held for that id
+        self.relayed = 0  # the target's report already held, from another of its relays
         self.rejected: collections.Counter[str] = collections.Counter()
         self._logged: set[tuple[int, str]] = set()
         self._suppressed_said = False
@@ -229,6 +230,13 @@ class TrackTable:
             t_s = min(t_s, now)  # a slightly early stamp never makes a negative age
         if same is not None and same[1] > t_s:
             self.superseded += 1
+            return None
+        if is_target and same is not None and same[1] == t_s and _same_report(same[0], track):
+            # The report the table holds, again, with the same time: every one of our
+            # vehicles that hears the target forwards each ADS-B report (in lockstep all in
+            # one step). One measurement: the filter takes it once, as the in-process runner
+            # does. (The same values later are a new measurement: a target standing still.)
+            self.relayed += 1
             return None
         entry = (track, t_s)
         self.updates += 1
@@ -405,13 +413,19 @@ class TrackTable:
             "cap": self.cap, "held": len(self), "target_id": self.target_id,
             "target_updates": self.target_updates, "foreign_updates": self.foreign_updates,
             "foreign_admitted": self.foreign_admitted, "evicted": self.evicted,
-            "expired": self.expired, "superseded": self.superseded,
+            "expired": self.expired, "superseded": self.superseded, "relayed": self.relayed,
             "rejected": dict(sorted(self.rejected.items())),
         }
 
 
 def _first(item: tuple[int, Any]) -> int:
     return item[0]
+
+
+def _same_report(a: Track, b: Track) -> bool:
+    """The same report (another relay of it): the same position, altitude and velocity."""
+    return (a.x_m, a.y_m, a.alt_m, a.theta_rad, a.v_mps) == (
+        b.x_m, b.y_m, b.alt_m, b.theta_rad, b.v_mps)
 
 
 def _seen(entry: tuple[Track, float]) -> float:

@@ -8,6 +8,7 @@ depends on how fast the machine is.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import hashlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,8 +21,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from gcs_occupy.clock import LockstepClock, MissionClock
 from gcs_occupy.link import encode
 from gcs_occupy.link import station as gcs_station
+from gcs_occupy.link.convert import Track
 from gcs_occupy.link.station import CommandTimeout, GroundStation
+from gcs_occupy.mission import load_mission
 from gcs_occupy.signing import forget_shared_states, signing_key
+from gcs_occupy.tracks import TrackTable
 from sim_link import transport as sim_transport
 from sim_link.fleet import run_fleet
 from sim_link.testing import PAPER_MISSION, AsyncGcs, free_udp_ports
@@ -333,3 +337,27 @@ async def test_a_restarted_station_signs_above_its_last_run(tmp_path: Path,
             assert fleet.stats()["links"]["rx_replay_rejected"] > replays
         finally:
             await forgetful.close()
+
+
+def test_the_targets_report_relayed_by_every_vehicle_is_one_measurement() -> None:
+    mission = load_mission(PAPER_MISSION)
+    updates: list[float] = []
+
+    class CountingFilter:  # what the table feeds its filter: one update per measurement
+        def update(self, t_s: float, *_: float) -> None:
+            updates.append(t_s)
+
+        def predict(self, t_s: float) -> tuple[float, float, float, float]:
+            return 0.0, 0.0, 0.0, 0.0
+
+    table = TrackTable(target_id=7, track_filter=CountingFilter)  # type: ignore[arg-type]
+    report = Track(7, 50_000.0, 50_000.0, 5_000.0, 3.9, 530.0, mission.origin.lat_deg,
+                   mission.origin.lon_deg, "TGT", "adsb")
+    for _ in mission.uavs:  # each of our vehicles forwards the same report
+        assert table.update(report, 10.0) is None
+    assert updates == [10.0] and table.relayed == len(mission.uavs) - 1
+    moved = dataclasses.replace(report, x_m=50_053.0)  # the next report: a measurement
+    table.update(moved, 10.1)
+    table.update(moved, 10.6)  # the same values later: a target standing still, measured
+    assert updates == [10.0, 10.1, 10.6] and table.target_updates == 3
+    assert table.counters()["relayed"] == len(mission.uavs) - 1
