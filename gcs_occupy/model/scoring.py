@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._types import ArrayLike, BoolArray, FloatArray, as_float
+from ._types import ArrayLike, BoolArray, FloatArray, IntArray, as_float
 from .capability import cooperative_indices, relative_capability, total_advantage
 from .formation import normalise
 from .frames import wrap_pi
@@ -159,6 +159,13 @@ class _CycleRows:
     along_m: FloatArray
     across_m: FloatArray
     along_min: float
+    order: IntArray
+    """The candidates by ``w_rows[0]`` (stable: equal W keep the grid's order); the
+    ``*_sorted`` rows are ``w_rows[0]``, ``f_rows[0]``, ``along_m``, ``across_m`` in it."""
+    w_sorted: FloatArray
+    f_sorted: FloatArray
+    along_sorted: FloatArray
+    across_sorted: FloatArray
 
 
 @lru_cache(maxsize=16)
@@ -615,14 +622,69 @@ def _cycle_rows(g: _Grid, params: ScoringParams, heights: tuple[float, ...],
             np.array([target_alt_m]), enemy_w[3]).reshape(-1)
         f_rows = params.eta1 * w_rows - params.eta3 * x_row
         along, across = g.range_m * g.cos_b, g.range_m * g.sin_b
-        for a in (w_rows, f_rows, along, across):
+        order = np.argsort(w_rows[0], kind="stable")
+        extra = (order, w_rows[0][order], f_rows[0][order], along[order], across[order])
+        for a in (w_rows, f_rows, along, across, *extra):
             a.flags.writeable = False
         rows = _CycleRows(w_rows, f_rows, w_rows.min(-1).tolist(), w_rows.max(-1).tolist(),
-                          along, across, float(along.min()))
+                          along, across, float(along.min()), *extra)
         if len(g.cycle_rows) >= 64:
             g.cycle_rows.clear()
         g.cycle_rows[key] = rows
     return rows
+
+
+def _best_candidates(pr: ScoringParams, n: int, col: FloatArray, along: FloatArray,
+                     across: FloatArray, w_rows: FloatArray, f_rows: FloatArray,
+                     simple_reach: bool, separated: bool, tv: float,
+                     grid_index: IntArray | None) -> tuple[list[int], list[float]]:
+    """:func:`score_cycle`'s best candidate per UAV among the columns given (candidates in
+    the target's frame, their W rows without the speed term and F rows without the per-UAV
+    constant; ``grid_index``: their indices in the grid, None: the whole grid): its grid
+    index (the first of equal F) and ``F - cf`` there (-inf: none)."""
+    dx_c = np.subtract(along, col[0])  # candidate - UAV, (n, c)
+    dy_c = np.subtract(across, col[1])
+    sq = np.multiply(dx_c, dx_c)
+    np.multiply(dy_c, dy_c, out=dy_c)
+    sq += dy_c
+    if simple_reach:
+        lead = np.minimum(dx_c, 0.0, out=dy_c)
+        np.multiply(lead, lead, out=lead)
+        feasible: BoolArray = lead >= np.multiply(sq, col[2], out=dx_c)
+    else:  # reachable_within as _candidate_terms writes it
+        a_col, b = col[4], np.multiply(dx_c, 2.0 * tv, out=dx_c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_2a = np.where(a_col > 0.0, -0.5 / a_col, 0.0)
+        vertex = np.minimum(np.maximum(b * inv_2a, 0.0), pr.horizon_s)
+        vertex = np.where(a_col > 0.0, vertex, pr.horizon_s)
+        feasible = (vertex * a_col + b) * vertex + sq <= 0.0
+    safe = pr.safe_distance_m
+    if n > 1 and not separated:
+        close = sq < safe * safe
+        feasible &= np.add.reduce(close, axis=0, dtype=np.int16) == close
+    feasible &= w_rows > col[3]  # and P > p_best_min
+    if n > 1:
+        dp = pr.optimal_spacing_m
+        gx = np.sqrt(sq, out=sq)
+        gx -= dp
+        np.square(gx, out=gx)
+        # exp of a large negative number takes a slow underflow path; e^-700 is already 0.
+        gx *= -1.0 / (pr.defense_spread_K * dp) ** 2
+        np.maximum(gx, -700.0, out=gx)
+        np.exp(gx, out=gx)
+        defense = np.subtract(np.add.reduce(gx, axis=0), gx, out=gx)
+        defense *= pr.eta2 / (n - 1)
+        f_c = np.add(defense, f_rows, out=defense)
+    else:
+        f_c = np.array(np.broadcast_to(f_rows, (n, f_rows.shape[-1])))
+    np.putmask(f_c, ~feasible, -np.inf)
+    if grid_index is None:
+        best = f_c.argmax(-1)  # the first of equal F in the grid's order
+        return best.tolist(), f_c[np.arange(n), best].tolist()
+    top = f_c.max(-1)
+    # the first of equal F in the grid's order, as over the whole grid
+    first = np.where(f_c == top[:, None], grid_index, grid_index.size + 2**31).min(-1)
+    return first.tolist(), top.tolist()
 
 
 def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
@@ -758,48 +820,26 @@ def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
             separated = False
         per.append([ux_t, uy_t, a / tv2 if a > 0.0 else 0.0, thr, a])
     col = np.array(per).T[:, :, None]  # (5, n, 1)
-    dx_c = np.subtract(cr.along_m, col[0])  # candidate - UAV, (n, c)
-    dy_c = np.subtract(cr.across_m, col[1])
-    sq = np.multiply(dx_c, dx_c)
-    np.multiply(dy_c, dy_c, out=dy_c)
-    sq += dy_c
-    if simple_reach:
-        lead = np.minimum(dx_c, 0.0, out=dy_c)
-        np.multiply(lead, lead, out=lead)
-        feasible: BoolArray = lead >= np.multiply(sq, col[2], out=dx_c)
-    else:  # reachable_within as _candidate_terms writes it
-        a_col, b = col[4], np.multiply(dx_c, 2.0 * tv, out=dx_c)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_2a = np.where(a_col > 0.0, -0.5 / a_col, 0.0)
-        vertex = np.minimum(np.maximum(b * inv_2a, 0.0), pr.horizon_s)
-        vertex = np.where(a_col > 0.0, vertex, pr.horizon_s)
-        feasible = (vertex * a_col + b) * vertex + sq <= 0.0
-    if n > 1 and not separated:
-        close = sq < safe * safe
-        feasible &= np.add.reduce(close, axis=0, dtype=np.int16) == close
-    feasible &= cr.w_rows > col[3]  # and P > p_best_min
-    if n > 1:
-        dp = pr.optimal_spacing_m
-        gx = np.sqrt(sq, out=sq)
-        gx -= dp
-        np.square(gx, out=gx)
-        # exp of a large negative number takes a slow underflow path; e^-700 is already 0.
-        gx *= -1.0 / (pr.defense_spread_K * dp) ** 2
-        np.maximum(gx, -700.0, out=gx)
-        np.exp(gx, out=gx)
-        defense = np.subtract(np.add.reduce(gx, axis=0), gx, out=gx)
-        defense *= pr.eta2 / (n - 1)
-        f_c = np.add(defense, cr.f_rows, out=defense)
+    # Only candidates with P > p_best_min can be the best: with one W row for the fleet,
+    # those of W above the lowest threshold are a tail of the row sorted by W (kept), so
+    # the passes below run on that tail alone (in the usual scene, a quarter of the grid).
+    if cr.w_rows.shape[0] == 1:
+        start = int(np.searchsorted(cr.w_sorted, min(q[3] for q in per), side="right"))
+        keep: slice | None = slice(start, None)
+        along, across = cr.along_sorted[keep], cr.across_sorted[keep]
+        w_rows, f_rows = cr.w_sorted[keep], cr.f_sorted[keep]
     else:
-        f_c = np.array(np.broadcast_to(cr.f_rows, (n, cr.f_rows.shape[-1])))
-    np.putmask(f_c, ~feasible, -np.inf)
-    best = f_c.argmax(-1)
-    uavs = np.arange(n)
-    best_f = f_c[uavs, best].tolist()
+        keep = None
+        along, across, w_rows, f_rows = cr.along_m, cr.across_m, cr.w_rows, cr.f_rows
+    if along.shape[-1] == 0:  # no candidate is P-eligible
+        best_l, best_f, w_b = [-1] * n, [-math.inf] * n, [math.nan] * n
+    else:
+        best_l, best_f = _best_candidates(pr, n, col, along, across, w_rows, f_rows,
+                                          simple_reach, separated, tv,
+                                          None if keep is None else cr.order[keep])
+        w_b = cr.w_rows[row_of, best_l].tolist()
     has = [math.isfinite(f) for f in best_f]
-    best_l = best.tolist()
-    gx_b, gy_b = cr.along_m[best].tolist(), cr.across_m[best].tolist()
-    w_b = cr.w_rows[[row_of[i] for i in range(n)], best].tolist()
+    gx_b, gy_b = cr.along_m[best_l].tolist(), cr.across_m[best_l].tolist()
     nan = math.nan
     for i, c in enumerate(cols):
         if has[i]:
