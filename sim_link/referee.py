@@ -25,6 +25,7 @@ import numpy as np
 
 from gcs_occupy.mission import Mission
 from gcs_occupy.model import radar_sector, wrap_pi
+from gcs_occupy.model._types import BoolArray
 from gcs_occupy.protocol import Judgement as Kind
 
 from .physics import FleetState
@@ -119,6 +120,29 @@ class Referee:
         return Judgement(t_s, Kind.RELEASE_MISSED, i, "Missile missed the target", SEV_WARNING,
                          info)
 
+    def _track_floats(self, dt_s: float, state: FleetState, target: Target,
+                      ranges: list[float]) -> tuple[BoolArray, BoolArray]:
+        """The radar's track of a small fleet (tracked, now locked), its timers advanced: the
+        operations of radar_sector and the array step on Python floats per UAV, numpy's
+        arctan2 over the fleet (the same values)."""
+        enemy = self.mission.enemy
+        bearing = np.arctan2(state.y_m - target.y_m, state.x_m - target.x_m).tolist()
+        theta, half = target.theta_rad, enemy.radar_width_rad / 2.0
+        radar_m, lock_s = enemy.side.radar_range_m, enemy.lock_time_s - 1e-9
+        two_pi = 2.0 * math.pi
+        tracked, locked, timers = [], [], []
+        for b, d, up, held in zip(bearing, ranges, state.alive.tolist(), self.track_s.tolist(),
+                                  strict=True):
+            off = (b - theta + math.pi) % two_pi  # wrap_pi(b - theta)
+            off = (0.0 if off >= two_pi else off) - math.pi
+            on = abs(off) < half and d <= radar_m and up  # in the sector (m != 0), in range
+            held = held + dt_s if on else 0.0
+            tracked.append(on)
+            timers.append(held)
+            locked.append(on and held >= lock_s)
+        self.track_s = np.array(timers)
+        return np.array(tracked), np.array(locked)
+
     def step(self, t_s: float, dt_s: float, state: FleetState, target: Target) -> list[Judgement]:
         """Advance the enemy's track timers by ``dt_s`` and judge its fire."""
         out: list[Judgement] = []
@@ -146,13 +170,15 @@ class Referee:
             return out
         if state.x_m.shape[0] <= _SMALL_FLEET:
             d = np.array(ranges)
-        uav_xy = np.stack([state.x_m, state.y_m], axis=-1)
-        m = radar_sector(uav_xy, np.array([target.x_m, target.y_m]), target.theta_rad,
-                         enemy.radar_width_rad)
-        tracked = (m != 0.0) & (d <= enemy.side.radar_range_m) & state.alive
+            tracked, now_locked = self._track_floats(dt_s, state, target, ranges)
+        else:
+            uav_xy = np.stack([state.x_m, state.y_m], axis=-1)
+            m = radar_sector(uav_xy, np.array([target.x_m, target.y_m]), target.theta_rad,
+                             enemy.radar_width_rad)
+            tracked = (m != 0.0) & (d <= enemy.side.radar_range_m) & state.alive
+            self.track_s = np.where(tracked, self.track_s + dt_s, 0.0)
+            now_locked = tracked & (self.track_s >= enemy.lock_time_s - 1e-9)
         self.tracked = tracked
-        self.track_s = np.where(tracked, self.track_s + dt_s, 0.0)
-        now_locked = tracked & (self.track_s >= enemy.lock_time_s - 1e-9)
         for i in np.flatnonzero(now_locked & ~self.locked):
             out.append(Judgement(t_s, Kind.ENEMY_LOCK, int(i), "Enemy radar lock", SEV_CRITICAL,
                                  {"uav": self.mission.uavs[i].name,
@@ -161,8 +187,9 @@ class Referee:
             out.append(Judgement(t_s, Kind.ENEMY_LOCK_LOST, int(i), "Enemy radar lock lost",
                                  SEV_NOTICE, {"uav": self.mission.uavs[i].name}))
         self.locked = now_locked
-        if self.enemy_missiles <= 0 or t_s < self.next_enemy_shot_s:
-            return out
+        if (self.enemy_missiles <= 0 or t_s < self.next_enemy_shot_s
+                or not np.count_nonzero(now_locked)):
+            return out  # (nobody locked: nobody to shoot)
         bearing = np.arctan2(state.y_m - target.y_m, state.x_m - target.x_m)
         off = np.abs(wrap_pi(bearing - target.theta_rad))
         shootable = (self.locked & (d <= enemy.side.missile_range_m)

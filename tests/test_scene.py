@@ -129,3 +129,35 @@ def test_failures_and_gps_faults_are_notices_and_failures_are_losses() -> None:
     (loss,) = scene.truth.losses
     assert loss.sysid == sid and loss.cause is LossCause.FAILURE
     assert loss.t_s == pytest.approx(0.5, abs=scene.dt_s)
+
+
+def test_small_fleet_radar_track_on_floats_is_the_array_track(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The referee's radar track of a small fleet on Python floats: the same timers, tracks,
+    locks, shots and judgements as the array step, step by step, while the target flies
+    through the formation (sector entries and exits, locks, lock losses, enemy fire)."""
+    import sim_link.referee as referee_module
+
+    def fly(small: int) -> list[Any]:
+        with monkeypatch.context() as mp:
+            mp.setattr(referee_module, "_SMALL_FLEET", small)
+            scene = Scene(mission_variant(enemy={"motion": "weave", "weave_period_s": 30}))
+            s, tg = scene.state, scene.target
+            # The target 12 km out, heading at the formation: it sweeps its sector over it.
+            tg.x_m = float(s.x_m[1] + 12_000.0)
+            tg.y_m = float(s.y_m[1] + 2_000.0)
+            tg.theta_rad = math.pi
+            tg.alt_m = float(s.alt_m[1])
+            trail = []
+            for _ in range(round(40.0 / scene.dt_s)):
+                notices = scene.step()
+                r = scene.referee
+                trail.append((r.track_s.tolist(), r.locked.tolist(), r.tracked.tolist(),
+                              s.alive.tolist(), [str(n) for n in notices]))
+            return trail
+
+    floats, arrays = fly(16), fly(0)
+    assert floats == arrays
+    assert any(any(step[1]) for step in floats)  # somebody was locked
+    assert not all(floats[-1][3])  # and shot down
+    assert any(any(step[2]) for step in floats) and not all(all(step[2]) for step in floats)
