@@ -439,7 +439,7 @@ class Engagement:
             states.append(VehicleState(
                 sysid, x_m, y_m, alt_m, theta, p.v_mps, snap.armed,
                 snap.airborne, snap.link_ok and sysid not in lost_for_good, snap.guided,
-                missiles[sysid],
+                missiles[sysid], gps_ok=snap.gps_ok,
             ))
         return states, snaps
 

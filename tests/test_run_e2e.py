@@ -559,3 +559,23 @@ def test_a_vehicle_that_leaves_offboard_is_taken_back(tmp_path: Path) -> None:
     assert any(e.get("event") == "engaged" and e.get("sysid") == 1 and e["t_s"] > lost[0]
                for e in run.events), "UAV 1 was never taken back" + run.describe()
     assert run.report is not None and run.report["outcome"] == "target_destroyed", run.describe()
+
+
+def test_a_wingman_whose_gps_fails_is_not_flown_to_its_slot(tmp_path: Path) -> None:
+    """Issue 8 item 7 over MAVLink: the fleet reports wingman 1's GPS unhealthy (SYS_STATUS,
+    GPS_RAW_INT) from 3 to 8 s; while the ground station believes it, the planner flies it on
+    its course (task ``course``), not to its formation slot; before and after, the slot."""
+    path = mission_with_faults(tmp_path / "paper_gps_1.toml",
+                               [{"kind": "gps_fault", "sysid": 1, "start_s": 3, "end_s": 8}])
+    run = occupy_run(path, tmp_path / "run", "--duration", "14", speedup=SPEEDUP,
+                     timeout_s=RUN_TIMEOUT_S)
+    assert not run.timed_out, run.describe()
+    _no_traceback(run)
+    tasks = [(c["t_s"], c["phase"], c["setpoints"]["1"]["task"]) for c in run.cycles
+             if "1" in c["setpoints"]]
+    in_form_up = [(t, task) for t, phase, task in tasks if phase == "FORM_UP"]
+    assert {task for t, task in in_form_up if t < 2.5} == {"slot"}, tasks[:40]
+    assert {task for t, task in in_form_up if 4.0 <= t <= 7.5} == {"course"}, tasks
+    assert {task for t, task in in_form_up if t >= 9.5} <= {"slot"}, tasks
+    health = [e for e in run.events if e.get("event") == "gps_health" and e.get("sysid") == 1]
+    assert [e.get("healthy") for e in health][:2] == [False, True], health
