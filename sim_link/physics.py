@@ -138,6 +138,9 @@ class FleetState:
     wind_est_xy_mps: tuple[float, float] | None = None
     """The autopilots' estimate of the steady wind (east, north), which their course
     keeping corrects for; None: no correction."""
+    _tan_bank: tuple[list[float], list[float]] | None = field(default=None, repr=False,
+                                                              compare=False)
+    """tan(bank_max_rad) as the float step last took it, with the banks it was taken of."""
 
     @property
     def n(self) -> int:
@@ -435,7 +438,10 @@ class FleetState:
         xs, ys, ths, vs = x.tolist(), y.tolist(), theta.tolist(), self.v_mps.tolist()
         v_min, v_max = self.v_min_mps.tolist(), self.v_max_mps.tolist()
         a_max, climb_max = self.accel_max_mps2.tolist(), self.climb_max_mps.tolist()
-        tan_bank = np.tan(self.bank_max_rad).tolist()
+        bank = self.bank_max_rad.tolist()
+        if self._tan_bank is None or self._tan_bank[0] != bank:  # the limits rarely change
+            self._tan_bank = (bank, np.tan(self.bank_max_rad).tolist())
+        tan_bank = self._tan_bank[1]
         course, speed_cmd = self.cmd_course_rad.tolist(), self.cmd_speed_mps.tolist()
         alts, alt_cmd = self.alt_m.tolist(), self.cmd_alt_m.tolist()
         ground_alt = self.ground_alt_m.tolist()
@@ -448,11 +454,12 @@ class FleetState:
         nav_tau = self.nav_tau_s
         two_pi, pi = TWO_PI, math.pi
         out_x, out_y, out_th, out_v, out_alt, out_climb, out_u = [], [], [], [], [], [], []
+        # min(max(a, lo), hi) written out as the builtins decide it (b if b > a else a...)
         for i, md in enumerate(modes):
             v = vs[i]
             vmin = v_min[i]
-            v_eff = max(v, vmin)
-            u_max = GRAVITY_MPS2 * tan_bank[i] / max(v_eff, 1e-6)
+            v_eff = vmin if vmin > v else v
+            u_max = GRAVITY_MPS2 * tan_bank[i] / (1e-6 if v_eff < 1e-6 else v_eff)
             th = ths[i]
             if md == CARROT:
                 desired = bearing[i] if dist[i] > radius[i] else course[i]
@@ -462,17 +469,24 @@ class FleetState:
             if error >= two_pi:
                 error = 0.0
             error -= pi
-            u = 0.0 + min(max(error / nav_tau, -u_max), u_max)
-            uu = min(max(u, -u_max), u_max)
+            a = error / nav_tau
+            a = -u_max if -u_max > a else a
+            # the turn rate, clipped once more by the unicycle law (a no-op: it is within)
+            uu = 0.0 + (u_max if u_max < a else a)
             dv_max = a_max[i] * dt_s
-            new_v = min(max(v_eff + min(max(speed_cmd[i] - v_eff, -dv_max), dv_max), vmin),
-                        v_max[i])
+            a = speed_cmd[i] - v_eff
+            a = -dv_max if -dv_max > a else a
+            a = v_eff + (dv_max if dv_max < a else a)
+            a = vmin if vmin > a else a
+            new_v = v_max[i] if v_max[i] < a else a
             step_m = dt_s * v_eff
             new_theta = (th + dt_s * uu) % two_pi
             if new_theta >= two_pi:
                 new_theta = 0.0
             cmax = climb_max[i]
-            climb = min(max((alt_cmd[i] - alts[i]) / ALT_TAU_S, -cmax), cmax)
+            a = (alt_cmd[i] - alts[i]) / ALT_TAU_S
+            a = -cmax if -cmax > a else a
+            climb = cmax if cmax < a else a
             new_alt = alts[i] + climb * dt_s
             if new_alt <= ground_alt[i] and climb < 0.0:
                 return False, None  # a touchdown: the general step
