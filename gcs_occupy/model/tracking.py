@@ -137,7 +137,8 @@ def vsg_turn_rate(
     xi = np.arctan2(dy, dx)
     # V_T sin(xi - theta_T) written with the point's velocity components.
     point_cross = np.sin(xi) * pv[..., 0] - np.cos(xi) * pv[..., 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # A point almost on the UAV overflows omega to +-inf: the clip below makes it +-u_max.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         omega = (v * np.sin(xi - theta) - point_cross) / distance
     omega = np.where(distance > 0.0, omega, 0.0)
     u_max = as_float(u_max_radps)
