@@ -147,7 +147,8 @@ class Packer:
     integers must already be in range: builders clip them, numpy would wrap).
     """
 
-    __slots__ = ("_headers", "crc_extra", "defaults", "dtype", "msg_hi", "msg_lo", "size")
+    __slots__ = ("_headers", "crc_extra", "defaults", "dtype", "msg_hi", "msg_lo", "names",
+                 "row_struct", "size", "zeros")
 
     def __init__(self, cls: Any) -> None:
         fmt: str = cls.unpacker.format
@@ -167,6 +168,12 @@ class Packer:
                 formats.append(_NUMPY_CODES[code])
         self.dtype = np.dtype({"names": names, "formats": formats})
         self.size = int(cls.unpacker.size)
+        # Scalar fields only: a few rows go through pymavlink's own struct (pack_rows).
+        self.names: tuple[str, ...] = tuple(names)
+        self.row_struct: struct.Struct | None = (
+            cls.unpacker if isinstance(cls.unpacker, struct.Struct)
+            and all(int(count or 1) == 1 or code == "s" for count, code in tokens) else None)
+        self.zeros: tuple[Any, ...] = tuple(b"" if code == "s" else 0 for _, code in tokens)
         if self.dtype.itemsize != self.size:
             raise ValueError(f"{cls.__name__}: record of {self.dtype.itemsize} bytes, "
                              f"pymavlink packs {self.size}")
@@ -196,6 +203,34 @@ class Packer:
         lengths = self.size - np.argmax(nonzero[:, ::-1], axis=1)
         lengths[~nonzero.any(axis=1)] = 1
         return raw, lengths
+
+    def pack_rows(self, rows: int, values: dict[str, Any]) -> list[bytes] | None:
+        """What :meth:`pack` gives row by row (each payload truncated to its MAVLink 2
+        length) through the message's struct, cheaper than a record for a few rows; None
+        when a value is not one struct takes as it is (then :meth:`pack` decides, and
+        raises where it raises)."""
+        st = self.row_struct
+        if st is None or not values.keys() <= self.dtype.fields.keys():  # type: ignore[union-attr]
+            return None
+        per_row: list[Any] = []
+        for k, zero in zip(self.names, self.zeros, strict=True):
+            if k in values:
+                v = values[k]
+                if isinstance(v, np.ndarray | list):
+                    if len(v) != rows:
+                        return None
+                elif isinstance(v, tuple):
+                    return None
+                else:
+                    v = [v] * rows
+            else:
+                v = [self.defaults.get(k) or zero] * rows
+            per_row.append(v)
+        try:
+            packed = [st.pack(*row) for row in zip(*per_row, strict=True)]
+        except (struct.error, TypeError, OverflowError, ValueError):
+            return None
+        return [p.rstrip(b"\0") or p[:1] for p in packed]
 
     def header(self, length: int) -> tuple[np.ndarray, int]:
         """A frame's header for a ``length``-byte payload (magic, length, flags, the message
@@ -288,7 +323,8 @@ class Batch:
     everyone else (tests, signing, link faults).
     """
 
-    __slots__ = ("index", "lengths", "name", "packer", "raw", "shared", "values", "vehicles")
+    __slots__ = ("_lengths", "_payloads", "_raw", "index", "name", "packer", "shared", "values",
+                 "vehicles")
 
     def __init__(self, name: str, index: np.ndarray, values: dict[str, Any],
                  shared: bool = False) -> None:
@@ -298,10 +334,36 @@ class Batch:
         self.values = values
         self.shared = shared
         self.packer = Packer.of(name)
-        self.raw, self.lengths = self.packer.pack(1 if shared else index.size, values)
+        rows = 1 if shared else index.size
+        # A few rows (a small fleet, sent message by message) through the struct, the
+        # record only if encode_batch asks for it; from STRUCT_MAX_ROWS on the record.
+        self._payloads = (self.packer.pack_rows(rows, values) if rows < STRUCT_MAX_ROWS
+                          else None)
+        self._raw: np.ndarray | None = None
+        self._lengths: np.ndarray | None = None
+        if self._payloads is None:
+            self._raw, self._lengths = self.packer.pack(rows, values)
+
+    @property
+    def raw(self) -> np.ndarray:
+        """The payloads as a ``(rows, size)`` byte array (untruncated)."""
+        if self._raw is None:
+            self._raw, self._lengths = self.packer.pack(
+                1 if self.shared else self.index.size, self.values)
+        return self._raw
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Each row's MAVLink 2 payload length."""
+        if self._lengths is None:
+            self.raw  # noqa: B018  (packs both)
+        assert self._lengths is not None
+        return self._lengths
 
     def payload(self, row: int) -> bytes:
         r = 0 if self.shared else row
+        if self._payloads is not None:
+            return self._payloads[r]
         return self.raw[r, :int(self.lengths[r])].tobytes()
 
     def messages(self) -> list[tuple[int, str, Packed]]:
@@ -312,6 +374,10 @@ class Batch:
         return [(i, name, Packed(packer, self.payload(r), values, r))
                 for r, i in enumerate(self.vehicles)]
 
+
+STRUCT_MAX_ROWS = 8
+"""Batches of fewer rows pack through the message's struct (fleet.BATCH_MIN_VEHICLES: a
+fleet that small sends message by message)."""
 
 _OFFSETS = np.arange(300, dtype=np.intp) * 256  # beyond any MAVLink frame's 9 + 255 + 1
 

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_link.testing import mission_variant
 from sim_link.transport import (
     MAX_DATAGRAM,
+    STRUCT_MAX_ROWS,
     Batch,
     DatagramBatcher,
     Encoder,
@@ -169,3 +170,41 @@ def test_sequence_numbers_are_shared_by_both_paths() -> None:
     assert first is not None and last is not None
     assert [first[4], frames[0][4], last[4], frames[1][4]] == [254, 255, 0, 0]
     assert encoders[0].mav.seq == 1 and encoders[1].mav.seq == 1
+
+
+@pytest.mark.parametrize(("flavour", "gps_fault"), [("px4", False), ("ardupilot", True)])
+def test_a_few_rows_pack_through_the_struct_as_the_record_packs_them(
+        flavour: str, gps_fault: bool) -> None:
+    """A small fleet's batches (STRUCT_MAX_ROWS) take each row's payload from the message's
+    struct: byte for byte the record's truncated rows, for every message the fleet builds."""
+    w = _world(flavour, gps_fault)
+    assert w.n < STRUCT_MAX_ROWS
+    by_struct = 0
+    for _ in range(400):
+        w.step()
+        for item in w.drain_items():
+            if not isinstance(item, Batch):
+                continue
+            rows = 1 if item.shared else len(item.vehicles)
+            raw, lengths = item.packer.pack(rows, item.values)
+            record = [raw[r, :int(lengths[r])].tobytes() for r in range(rows)]
+            assert [item.payload(r) for r in range(rows)] == record, item.name
+            by_struct += item.packer.pack_rows(rows, item.values) is not None
+    assert by_struct > 100
+
+
+def test_values_the_struct_refuses_are_left_to_the_record() -> None:
+    packer = Batch("ATTITUDE", np.arange(2), {"time_boot_ms": 1}).packer
+    # a float for an integer field (the record truncates), a field it does not have, a
+    # column of the wrong length, an array field: the record decides (and raises where it does)
+    assert packer.pack_rows(2, {"time_boot_ms": 1.5}) is None
+    assert packer.pack_rows(2, {"time_boot_ms": np.array([1, 2]), "nope": 1}) is None
+    assert packer.pack_rows(2, {"roll": [0.5]}) is None
+    assert Batch("BATTERY_STATUS", np.arange(2), {"id": 0}).packer.row_struct is None
+    batch = Batch("ATTITUDE", np.arange(2), {"time_boot_ms": 1.5, "roll": np.array([1.0, 2.0])})
+    assert batch.payload(1) == batch.raw[1, :int(batch.lengths[1])].tobytes()
+    with pytest.raises((TypeError, ValueError, OverflowError)):
+        Batch("ATTITUDE", np.arange(2), {"time_boot_ms": 2**40})
+    assert packer.pack_rows(2, {"time_boot_ms": 7, "roll": [1.0, 2.0]}) == [
+        r[:int(n)].tobytes() for r, n in zip(*packer.pack(2, {"time_boot_ms": 7,
+                                                              "roll": [1.0, 2.0]}), strict=True)]
