@@ -421,7 +421,8 @@ class FleetRunner:
                         if len(w.outbox) > 200:
                             self.flush()
                     self.flush(mark=True)
-                    await asyncio.sleep(0)
+                    # No yield here: the next grant needs this step's telemetry, so the wait
+                    # below is the loop pass that reads whatever came in meanwhile.
                     continue
                 # the grant's datagram resolves the future: one loop pass, no extra task
                 self._granted = asyncio.get_running_loop().create_future()
