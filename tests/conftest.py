@@ -65,6 +65,8 @@ _free: dict[str, Any] = {}  # the free-running runs' pool, folder and futures
 def pytest_collection_finish(session: pytest.Session) -> None:
     """Start the free-running runs (2x, a minute of mostly waiting) as the session starts,
     if any selected test reads them: they fly beside the rest of the suite."""
+    if session.config.option.collectonly:  # --collect-only lists tests, it flies nothing
+        return
     if any("free_runs" in getattr(item, "fixturenames", ()) for item in session.items):
         _start_free_runs()
 
