@@ -53,4 +53,4 @@ def move_state(state: np.ndarray, motion: tuple[float, float, float]) -> np.ndar
 
 def angle_diff(a: float | np.ndarray, b: float | np.ndarray) -> np.ndarray:
     """Smallest signed difference a - b of two angles, radians (for comparisons)."""
-    return np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b))))
+    return np.asarray(np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b)))))

@@ -322,8 +322,11 @@ def test_deconflict_matches_the_per_uav_code_in_crowded_scenes(tmp_path: Path) -
     offsets = 0
     for scene in range(40):
         n = int(rng.integers(2, 13))
-        live = [VehicleState(s + 1, *rng.uniform(-3000.0, 3000.0, 2), 1000.0,
-                             float(rng.uniform(-math.pi, math.pi)), 450.0) for s in range(n)]
+        live = []
+        for s in range(n):
+            x_m, y_m = rng.uniform(-3000.0, 3000.0, 2).tolist()
+            live.append(VehicleState(s + 1, x_m, y_m, 1000.0,
+                                     float(rng.uniform(-math.pi, math.pi)), 450.0))
         planner = Planner(mission)
         setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
                                      float(rng.uniform(300.0, 500.0)), "track", None)
