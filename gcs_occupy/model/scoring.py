@@ -282,6 +282,21 @@ def _rotated(g: _Grid, theta: float) -> FloatArray:
     return rotated
 
 
+def _spacing_weight_inplace(dist_m: FloatArray, params: ScoringParams) -> FloatArray:
+    """``exp(-((D - D_p) / (K D_p))^2)`` of distances, written over ``dist_m`` (its buffer is
+    reused; the scoring passes build it for this alone): each term of :func:`defense_index`."""
+    dp = params.optimal_spacing_m
+    g = dist_m
+    g -= dp
+    g *= 1.0 / (params.defense_spread_K * dp)
+    np.square(g, out=g)
+    # exp of a large negative number takes a slow underflow path; e^-700 is already 0 here.
+    np.minimum(g, 700.0, out=g)
+    np.negative(g, out=g)
+    np.exp(g, out=g)
+    return g
+
+
 def _neighbour_terms(
     points_xy: FloatArray, fleet_xy: FloatArray, params: ScoringParams,
     delta_planes: FloatArray | None = None,
@@ -310,13 +325,7 @@ def _neighbour_terms(
     separated = n_close == close
     if n < 2:
         return np.zeros(dist.shape), separated
-    dp = params.optimal_spacing_m
-    g = (dist - dp) * (1.0 / (params.defense_spread_K * dp))
-    np.square(g, out=g)
-    # exp of a large negative number takes a slow underflow path; e^-700 is already 0 here.
-    np.minimum(g, 700.0, out=g)
-    np.negative(g, out=g)
-    np.exp(g, out=g)
+    g = _spacing_weight_inplace(dist, params)
     defense = (g.sum(axis=1, keepdims=True) - g) * (1.0 / (n - 1))
     return defense, separated
 
@@ -334,14 +343,7 @@ def _defense_now(uav: FloatArray, params: ScoringParams) -> FloatArray:
     dx *= dx
     dy *= dy
     dx += dy
-    g = np.sqrt(dx, out=dx)
-    dp = params.optimal_spacing_m
-    g -= dp
-    g *= 1.0 / (params.defense_spread_K * dp)
-    np.square(g, out=g)
-    np.minimum(g, 700.0, out=g)
-    np.negative(g, out=g)
-    np.exp(g, out=g)
+    g = _spacing_weight_inplace(np.sqrt(dx, out=dx), params)
     defense: FloatArray = np.subtract(np.add.reduce(g, axis=0), np.diagonal(g))
     defense *= 1.0 / (n - 1)
     return defense
@@ -390,15 +392,8 @@ def _candidate_terms(
 
     if n < 2:
         return np.zeros(sq.shape), feasible
-    g = np.sqrt(sq, out=sq)  # the distances; np.hypot is several times slower here
-    dp = params.optimal_spacing_m
-    g -= dp
-    g *= 1.0 / (params.defense_spread_K * dp)
-    np.square(g, out=g)
-    # exp of a large negative number takes a slow underflow path; e^-700 is already 0 here.
-    np.minimum(g, 700.0, out=g)
-    np.negative(g, out=g)
-    np.exp(g, out=g)
+    # the distances (np.hypot is several times slower here), then their weights
+    g = _spacing_weight_inplace(np.sqrt(sq, out=sq), params)
     defense = np.subtract(g.sum(axis=1, keepdims=True), g, out=g)
     defense *= 1.0 / (n - 1)
     return defense, feasible
