@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TypeVar
 
 import numpy as np
 import pymap3d
@@ -17,6 +18,7 @@ from pymap3d.ellipsoid import Ellipsoid
 from ._types import ArrayLike, FloatArray, as_float
 
 TWO_PI = 2.0 * np.pi
+_Num = TypeVar("_Num", float, FloatArray)
 
 
 def wrap_2pi(angle_rad: ArrayLike) -> FloatArray:
@@ -119,7 +121,51 @@ def geodetic_to_planning(
     return as_float(x), as_float(y), as_float(alt_amsl_m) - origin_alt_m
 
 
-class PlanningFrame:
+class _FrameOrigin:
+    """An origin's constants (Python floats) and the plain arithmetic of the geodetic <->
+    tangent-plane steps, shared by the vectorised :class:`PlanningFrame` and the one-point
+    :class:`~gcs_occupy.model.scalar_frame.ScalarFrame`: the same operations serve arrays
+    and floats, so the two frames cannot drift apart."""
+
+    def __init__(self, lat0_deg: float, lon0_deg: float, alt0_m: float) -> None:
+        ell = Ellipsoid.from_name("wgs84")
+        self.ell = ell
+        self.a, self.b = float(ell.semimajor_axis), float(ell.semiminor_axis)
+        x0, y0, z0 = pymap3d.geodetic2ecef(lat0_deg, lon0_deg, alt0_m, ell)
+        self.x0, self.y0, self.z0 = float(x0), float(y0), float(z0)
+        lat0, lon0 = np.radians(lat0_deg), np.radians(lon0_deg)
+        self.cos_lat0, self.sin_lat0 = float(np.cos(lat0)), float(np.sin(lat0))
+        self.cos_lon0, self.sin_lon0 = float(np.cos(lon0)), float(np.sin(lon0))
+        E = np.sqrt(self.a**2 - self.b**2)
+        self.E, self.E_sq, self.two_E = float(E), float(E**2), float(2 * E)
+        self.a_over_b = self.a / self.b
+        self.b_over_a_sq = (self.b / self.a) ** 2
+        self.lim_pi2 = math.pi / 2 - float(np.finfo(np.float64).eps)
+
+    def _enu(self, cos_lat: _Num, sin_lat: _Num, cos_lon: _Num, sin_lon: _Num, n: _Num,
+             alt: _Num | float) -> tuple[_Num, _Num, _Num]:
+        # geodetic2ecef, then uvw2enu of the difference to the origin (pymap3d's order)
+        x1 = (n + alt) * cos_lat * cos_lon
+        y1 = (n + alt) * cos_lat * sin_lon
+        z1 = (n * self.b_over_a_sq + alt) * sin_lat
+        u, v, w = x1 - self.x0, y1 - self.y0, z1 - self.z0
+        t = self.cos_lon0 * u + self.sin_lon0 * v
+        east = -self.sin_lon0 * u + self.cos_lon0 * v
+        up = self.cos_lat0 * t + self.sin_lat0 * w
+        north = -self.sin_lat0 * t + self.cos_lat0 * w
+        return east, north, up
+
+    def _ecef_of_tangent(self, east: _Num, north: _Num) -> tuple[_Num, _Num, _Num]:
+        """enu2uvw with up = 0 (cos(lat0) * 0 is +0.0: t = 0 - sin(lat0) north), plus the
+        origin: the ECEF position of a tangent-plane point."""
+        t = 0.0 - self.sin_lat0 * north
+        w = 0.0 + self.cos_lat0 * north
+        u = self.cos_lon0 * t - self.sin_lon0 * east
+        v = self.sin_lon0 * t + self.cos_lon0 * east
+        return self.x0 + u, self.y0 + v, self.z0 + w
+
+
+class PlanningFrame(_FrameOrigin):
     """The planning frame about one origin, its constants computed once.
 
     pymap3d recomputes the origin's ECEF position and trigonometry on every call, which
@@ -130,21 +176,8 @@ class PlanningFrame:
     """
 
     def __init__(self, lat0_deg: float, lon0_deg: float, alt0_m: float) -> None:
+        super().__init__(lat0_deg, lon0_deg, alt0_m)
         self.origin = (lat0_deg, lon0_deg, alt0_m)
-        ell = Ellipsoid.from_name("wgs84")
-        self.ell = ell
-        self.a = ell.semimajor_axis
-        self.b = ell.semiminor_axis
-        self.x0, self.y0, self.z0 = pymap3d.geodetic2ecef(lat0_deg, lon0_deg, alt0_m, ell)
-        lat0, lon0 = np.radians(lat0_deg), np.radians(lon0_deg)
-        self.cos_lat0, self.sin_lat0 = np.cos(lat0), np.sin(lat0)
-        self.cos_lon0, self.sin_lon0 = np.cos(lon0), np.sin(lon0)
-        self.E = np.sqrt(self.a**2 - self.b**2)
-        self.E_sq = self.E**2
-        self.two_E = 2 * self.E
-        self.a_over_b = self.a / self.b
-        self.b_over_a_sq = (self.b / self.a) ** 2
-        self.lim_pi2 = math.pi / 2 - np.finfo(np.float64).eps
 
     def __call__(self, x_m: FloatArray, y_m: FloatArray, alt_m: FloatArray
                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -154,12 +187,7 @@ class PlanningFrame:
 
     def latlon(self, east: FloatArray, north: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(lat_deg, lon_deg) of tangent-plane points: ``pymap3d.enu2geodetic``, up = 0."""
-        # enu2uvw with up = 0 (cos(lat0) * 0 is +0.0: t = 0 - sin(lat0) north).
-        t = 0.0 - self.sin_lat0 * north
-        w = 0.0 + self.cos_lat0 * north
-        u = self.cos_lon0 * t - self.sin_lon0 * east
-        v = self.sin_lon0 * t + self.cos_lon0 * east
-        x, y, z = self.x0 + u, self.y0 + v, self.z0 + w
+        x, y, z = self._ecef_of_tangent(east, north)
         # ecef2geodetic (You 2000), latitude and longitude only.
         a, b, E, E_sq = self.a, self.b, self.E, self.E_sq
         r = np.sqrt(x**2 + y**2 + z**2)
@@ -180,20 +208,6 @@ class PlanningFrame:
         lat = np.where(beta <= -lim, -math.pi / 2, lat)
         lon = np.arctan2(y, x)
         return np.degrees(lat), np.degrees(lon)
-
-    def _enu(self, cos_lat: FloatArray, sin_lat: FloatArray, cos_lon: FloatArray,
-             sin_lon: FloatArray, n: FloatArray, alt: FloatArray
-             ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        # geodetic2ecef, then uvw2enu of the difference to the origin (pymap3d's order)
-        x1 = (n + alt) * cos_lat * cos_lon
-        y1 = (n + alt) * cos_lat * sin_lon
-        z1 = (n * self.b_over_a_sq + alt) * sin_lat
-        u, v, w = x1 - self.x0, y1 - self.y0, z1 - self.z0
-        t = self.cos_lon0 * u + self.sin_lon0 * v
-        east = -self.sin_lon0 * u + self.cos_lon0 * v
-        up = self.cos_lat0 * t + self.sin_lat0 * w
-        north = -self.sin_lat0 * t + self.cos_lat0 * w
-        return east, north, up
 
     def xy(self, lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Tangent-plane (x, y) above (lat, lon): :func:`geodetic_to_planning`'s two steps."""

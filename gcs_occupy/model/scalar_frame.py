@@ -12,33 +12,15 @@ from __future__ import annotations
 import functools
 import math
 
-from .frames import planning_frame
+from .frames import _FrameOrigin
 
 
-class ScalarFrame:
+class ScalarFrame(_FrameOrigin):
     """``PlanningFrame``'s :meth:`xy` and :meth:`latlon` for one point (see the module)."""
 
     def __init__(self, lat0_deg: float, lon0_deg: float, alt0_m: float) -> None:
-        f = planning_frame(lat0_deg, lon0_deg, alt0_m)
+        super().__init__(lat0_deg, lon0_deg, alt0_m)
         self.alt0 = float(alt0_m)
-        self.a, self.b, self.E, self.E_sq = float(f.a), float(f.b), float(f.E), float(f.E_sq)
-        self.two_E, self.a_over_b = float(f.two_E), float(f.a_over_b)
-        self.b_over_a_sq, self.lim_pi2 = float(f.b_over_a_sq), float(f.lim_pi2)
-        self.x0, self.y0, self.z0 = float(f.x0), float(f.y0), float(f.z0)
-        self.cos_lat0, self.sin_lat0 = float(f.cos_lat0), float(f.sin_lat0)
-        self.cos_lon0, self.sin_lon0 = float(f.cos_lon0), float(f.sin_lon0)
-
-    def _enu(self, cos_lat: float, sin_lat: float, cos_lon: float, sin_lon: float,
-             n: float, alt: float) -> tuple[float, float, float]:
-        x1 = (n + alt) * cos_lat * cos_lon
-        y1 = (n + alt) * cos_lat * sin_lon
-        z1 = (n * self.b_over_a_sq + alt) * sin_lat
-        u, v, w = x1 - self.x0, y1 - self.y0, z1 - self.z0
-        t = self.cos_lon0 * u + self.sin_lon0 * v
-        east = -self.sin_lon0 * u + self.cos_lon0 * v
-        up = self.cos_lat0 * t + self.sin_lat0 * w
-        north = -self.sin_lat0 * t + self.cos_lat0 * w
-        return east, north, up
 
     def xy(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         """``PlanningFrame.xy`` of one point."""
@@ -53,11 +35,7 @@ class ScalarFrame:
     def latlon(self, east: float, north: float) -> tuple[float, float] | None:
         """``PlanningFrame.latlon`` of one point; None where that one hands over to pymap3d
         (on the polar axis, at the Earth's centre)."""
-        t = 0.0 - self.sin_lat0 * north
-        w = 0.0 + self.cos_lat0 * north
-        u = self.cos_lon0 * t - self.sin_lon0 * east
-        v = self.sin_lon0 * t + self.cos_lon0 * east
-        x, y, z = self.x0 + u, self.y0 + v, self.z0 + w
+        x, y, z = self._ecef_of_tangent(east, north)
         a, b, big_e, e_sq = self.a, self.b, self.E, self.E_sq
         r = math.sqrt(x ** 2 + y ** 2 + z ** 2)
         uu = math.sqrt(0.5 * (r ** 2 - e_sq) + 0.5 * math.hypot(r ** 2 - e_sq, self.two_E * z))
