@@ -316,25 +316,32 @@ def test_engagement_decisions_match_the_per_uav_code(n: int, tmp_path: Path,
     assert dict(Counter(sp.task for sp in setpoints)) == frozen["tasks"]
 
 
+def _random_scene(rng: np.random.Generator, mission: Mission, n: int, spread_m: float,
+                  one_loiters: bool) -> tuple[list[VehicleState], list[Setpoint], list[int]]:
+    """``n`` UAVs within +-``spread_m``, random headings, a random course setpoint each (one
+    replaced by a loiter when ``one_loiters``) and a random settling order."""
+    live = []
+    for s in range(n):
+        x_m, y_m = rng.uniform(-spread_m, spread_m, 2).tolist()
+        live.append(VehicleState(s + 1, x_m, y_m, 1000.0,
+                                 float(rng.uniform(-math.pi, math.pi)), 450.0))
+    planner = Planner(mission)
+    setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
+                                 float(rng.uniform(300.0, 500.0)), "track", None)
+                 for v in live]
+    if one_loiters:
+        setpoints[int(rng.integers(n))] = planner._loiter(live[0])
+    return live, setpoints, [int(i) for i in rng.permutation(n)]
+
+
 def test_deconflict_matches_the_per_uav_code_in_crowded_scenes(tmp_path: Path) -> None:
     mission = mission_of(12, tmp_path)
     rng = np.random.default_rng(3)
     offsets = 0
     for scene in range(40):
         n = int(rng.integers(2, 13))
-        live = []
-        for s in range(n):
-            x_m, y_m = rng.uniform(-3000.0, 3000.0, 2).tolist()
-            live.append(VehicleState(s + 1, x_m, y_m, 1000.0,
-                                     float(rng.uniform(-math.pi, math.pi)), 450.0))
-        planner = Planner(mission)
-        setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
-                                     float(rng.uniform(300.0, 500.0)), "track", None)
-                     for v in live]
-        if scene % 4 == 0:
-            setpoints[int(rng.integers(n))] = planner._loiter(live[0])
-        order = [int(i) for i in rng.permutation(n)]
-        ref = Planner(mission)
+        live, setpoints, order = _random_scene(rng, mission, n, 3000.0, scene % 4 == 0)
+        planner, ref = Planner(mission), Planner(mission)
         ref_events: list[str] = []
         want = _ref_deconflict(ref, live, setpoints, order, 1.0, ref_events)
         events: list[str] = []
@@ -404,16 +411,8 @@ def test_the_quick_deconfliction_check_agrees_with_the_arrays(tmp_path: Path) ->
     for scene in range(200):
         n = int(rng.integers(2, 13))
         spread = float(rng.choice([2000.0, 8000.0, 40_000.0]))
-        live = [VehicleState(s + 1, float(rng.uniform(-spread, spread)),
-                             float(rng.uniform(-spread, spread)), 1000.0,
-                             float(rng.uniform(-math.pi, math.pi)), 450.0) for s in range(n)]
+        live, setpoints, order = _random_scene(rng, mission, n, spread, scene % 4 == 0)
         planner = Planner(mission)
-        setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
-                                     float(rng.uniform(300.0, 500.0)), "track", None)
-                     for v in live]
-        if scene % 4 == 0:
-            setpoints[int(rng.integers(n))] = planner._loiter(live[0])
-        order = [int(i) for i in rng.permutation(n)]
         quick = Planner._any_too_close(live, setpoints, order, 2.0 * planner.params.safe_distance_m)
         want = _ref_deconflict(Planner(mission), live, setpoints, order, 1.0, [])
         if not quick:
