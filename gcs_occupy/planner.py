@@ -363,7 +363,10 @@ class Planner:
         self, *, eta1: float | None = None, eta2: float | None = None, eta3: float | None = None,
         b1: float | None = None, b2: float | None = None,
     ) -> None:
-        """Change the objective's weights (eta1 attack, eta2 defence, eta3 exposure; b1, b2)."""
+        """Change the objective's weights (eta1 attack, eta2 defence, eta3 exposure; b1, b2).
+
+        ValueError, and nothing changes, for a weight that is negative or not finite, or a set
+        that switches off the release gate (b1 = b2 = 0) or the objective (all eta 0)."""
         new = {k: v for k, v in
                {"eta1": eta1, "eta2": eta2, "eta3": eta3, "b1": b1, "b2": b2}.items()
                if v is not None}
@@ -371,9 +374,16 @@ class Planner:
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{key} must be a finite number >= 0, got {value}")
         pr = self.params
-        self.params = dataclasses.replace(
+        merged = dataclasses.replace(
             pr, eta1=new.get("eta1", pr.eta1), eta2=new.get("eta2", pr.eta2),
             eta3=new.get("eta3", pr.eta3), b1=new.get("b1", pr.b1), b2=new.get("b2", pr.b2))
+        if merged.b1 + merged.b2 <= 0.0:
+            # W = b1 T + b2 S would be 0 everywhere: P = 1 at any point, no release gate
+            raise ValueError("b1 and b2 cannot both be 0 (P would be 1 everywhere and every "
+                             "release allowed)")
+        if merged.eta1 + merged.eta2 + merged.eta3 <= 0.0:
+            raise ValueError("eta1, eta2 and eta3 cannot all be 0 (F would be 0 everywhere)")
+        self.params = merged
         self._pending_events.append(
             "weights " + " ".join(f"{k}={v:g}" for k, v in sorted(new.items())))
 

@@ -322,15 +322,6 @@ class Engagement:
         unknown = sorted(set(weights) - set(WEIGHT_KEYS))
         if unknown:
             return f"set_weights: unknown weight {unknown[0]!r}; known: {', '.join(WEIGHT_KEYS)}"
-        pr = self.planner.params
-        merged = {"eta1": pr.eta1, "eta2": pr.eta2, "eta3": pr.eta3, "b1": pr.b1, "b2": pr.b2,
-                  **weights}
-        if merged["b1"] + merged["b2"] <= 0.0:
-            # W = b1 T + b2 S would be 0 everywhere: P = 1 at any point, no release gate
-            return "set_weights: b1 and b2 cannot both be 0 (P would be 1 everywhere and " \
-                   "every release allowed)"
-        if merged["eta1"] + merged["eta2"] + merged["eta3"] <= 0.0:
-            return "set_weights: eta1, eta2 and eta3 cannot all be 0 (F would be 0 everywhere)"
         try:
             self.planner.set_weights(**weights)
         except ValueError as exc:

@@ -392,6 +392,19 @@ def test_set_weights_changes_the_objective_and_rejects_bad_values(mission):
     assert any(e.startswith("weights ") for e in d.events)
 
 
+def test_set_weights_refuses_switching_off_the_release_gate_or_the_objective(mission):
+    """b1 = b2 = 0 makes W 0 and P 1 everywhere; eta1 = eta2 = eta3 = 0 makes F 0: refused
+    whether the zeros come in one call or on top of weights set before, nothing changed."""
+    planner = Planner(mission)
+    planner.set_weights(b1=0.0)
+    before = planner.params
+    with pytest.raises(ValueError, match="b1 and b2 cannot both be 0"):
+        planner.set_weights(b2=0.0)
+    with pytest.raises(ValueError, match="eta1, eta2 and eta3 cannot all be 0"):
+        planner.set_weights(eta1=0.0, eta2=0.0, eta3=0.0)
+    assert planner.params == before
+
+
 def test_uav_decision_fields_follow_the_score_columns() -> None:
     """The planner builds UavDecision positionally: the scores' columns sit between task and
     pseudo_xy_m, in their order."""
