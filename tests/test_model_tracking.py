@@ -148,7 +148,9 @@ def test_relative_motion_invariant_under_rigid_motion(
     assert float(d2) == pytest.approx(float(d), rel=1e-9, abs=1e-6)
     assert float(angle_diff(xi2, xi + motion[0])) == pytest.approx(0.0, abs=1e-6)
     assert float(d_dot2) == pytest.approx(float(d_dot), abs=1e-6)
-    assert float(omega2) == pytest.approx(float(omega), abs=1e-9)
+    # Relative as well, as for d: moving both by 32 km rounds their positions by ~7e-12 m,
+    # which at 1.1 m apart and 423 m/s (omega ~ 200 rad/s) is ~1e-9 rad/s of omega.
+    assert float(omega2) == pytest.approx(float(omega), rel=1e-9, abs=1e-9)
 
 
 @PROPERTY
