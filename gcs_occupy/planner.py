@@ -43,8 +43,9 @@ geometry, and the planner does it in three steps:
   (spec 4), and also only from outside the enemy's sector (``m == 0``) and with the target
   within the missile's off-boresight limit, one release per cycle fleet-wide (highest ``P``)
   and at most one per ``release_interval_s`` on a track, so a hit can be reported before the
-  next missile is spent. The leader shoots first: while it flies a clear run-in and has not
-  released yet, wingmen hold fire and are its back-up.
+  next missile is spent. Any UAV whose shot is good releases: the leader's priority is only
+  the tie-break between equally good shots (a wingman with P 0.9 inside D_M does not hold
+  fire while the leader is still running in: the target may not give a second chance).
 
 Wingmen fly their leader-follower slots (:func:`formation_slot`, VSG at the slot moving with
 the leader, speed trimmed on the along-track slot error) in FORM_UP and TRACK, except a wingman
@@ -87,7 +88,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -108,6 +109,7 @@ from .model import (
 )
 from .model._types import BoolArray, FloatArray, IntArray
 from .model.capability import cooperative_indices, relative_capability
+from .model.motion import HeadingFit, fit_heading, predict_path
 
 
 class Phase(StrEnum):
@@ -258,7 +260,7 @@ _OPT_FRACTION = np.tile(_TURN_FRACTION, _RUN_IN_RAD.size)  # (J,)
 _RATE_SIGN = np.array([1.0, -1.0])
 _OPT_RATE_ROW = np.tile(np.arange(_TURN_FRACTION.size) * _RATE_SIGN.size, _RUN_IN_RAD.size)
 _PREDICT_DT_S = 1.0
-_PREDICT_HORIZON_S = 80.0
+_PREDICT_HORIZON_S = 120.0
 _PREDICT_T = np.arange(0.0, _PREDICT_HORIZON_S, _PREDICT_DT_S)  # (K,)
 #: Safety margins of the prediction: sector half-width and radar range are inflated, the hit
 #: range is shrunk and the off-boresight limit tightened, so small tracking errors stay safe.
@@ -270,6 +272,17 @@ _BORESIGHT_MARGIN = 0.9
 _HYSTERESIS_PER_RAD = 0.05
 #: Preference (F units per second) for earlier hit points.
 _TIME_WEIGHT_PER_S = 0.002
+#: The track's heading history the motion fit sees: one sample a second, the last 150 s.
+_HISTORY_DT_S = 1.0
+_HISTORY_S = 150.0
+#: Pursuit detection over the last _PURSUIT_WINDOW_S: a turn is faster than
+#: _PURSUIT_MIN_RATE_RADPS; a UAV within _PURSUIT_ON_NOSE_RAD of the nose is being pursued.
+_PURSUIT_WINDOW_S = 15.0
+_PURSUIT_MIN_RATE_RADPS = math.radians(0.5)
+_PURSUIT_ON_NOSE_RAD = math.radians(5.0)
+#: TRACK lane keeping: look-ahead (s at the UAV's speed) and the largest cut toward the lane.
+_LANE_LOOKAHEAD_S = 15.0
+_LANE_CUT_RAD = math.radians(60.0)
 #: A UAV this far inside 1.25 radar ranges and in the sector escapes via its pseudo point.
 _ESCAPE_RANGE_FACTOR = 1.25
 #: Deconfliction: look-ahead and the course offsets tried, smallest first.
@@ -280,6 +293,13 @@ _SLOT_SPEED_GAIN = 0.05
 #: Up to this many live UAVs the guidance runs on Python floats (numpy's per-call cost is
 #: most of a small fleet's cycle).
 _SMALL_FLEET = 16
+
+
+#: A target's predicted path over _PREDICT_T in its frame now: x, y, heading change (K,) each.
+_Path = tuple[FloatArray, FloatArray, FloatArray]
+#: A reacting target's predicted path (x, y, heading change; each (s, J, K)) given the UAVs
+#: ``sel`` (s,) fly their options' paths x, y (s, J, K), all in the target's frame now.
+_PathOf = Callable[[IntArray, FloatArray, FloatArray], _Path]
 
 
 @dataclass(frozen=True)
@@ -333,9 +353,15 @@ class Planner:
         self._released: set[int] = set()  # UAVs that have released on the current target
         self._pending_events: list[str] = []
         self._relative_Ts: dict[int, FloatArray] = {}
-        self._gates: dict[tuple[float, float, float], FloatArray] = {}
-        self._gate_turns: dict[float, tuple[float, float, float, float]] = {}
         self._fans: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._lanes: dict[float, float] = {}  # target speed -> lane offset, m
+        # The current track's heading history (1 Hz, unwrapped) and the motion fitted to it.
+        self._hist_track: int | None = None
+        self._hist_t: list[float] = []
+        self._hist_theta: list[float] = []
+        self._hist_error: list[float] = []  # bearing of the nearest UAV off the target's nose
+        self._fit = HeadingFit(0.0, 0.0)
+        self._lane_theta_rad = 0.0  # the heading the TRACK lane runs along
         # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
         self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
 
@@ -600,6 +626,18 @@ class Planner:
             events.append(f"attack side {'left' if self._side > 0 else 'right'} of the track")
         side = self._side
 
+        fit = self._observe(track, t_s, rel_t)
+        # The lane runs along the heading a weave swings about (the track's heading else).
+        self._lane_theta_rad = fit.mean_heading_rad
+        path: _Path | _PathOf | None = None
+        # A weave that fits is a weave (its swings agree with a pursuit half the time).
+        if fit.weaving:
+            path = predict_path(fit, track.v_mps, _PREDICT_T)
+        elif self._pursuing():
+            path = self._pursuit_model(rel_t, psi0, fleet[:, 3], track.v_mps)
+        elif not fit.straight:
+            path = predict_path(fit, track.v_mps, _PREDICT_T)
+
         prev = np.array([self._committed.get(s, np.nan) for s in ids])
         # Only the leader's run-in moves the phase before OCCUPY; a UAV farther than the
         # prediction horizon at closing speed cannot have a clear run-in yet.
@@ -610,14 +648,17 @@ class Planner:
             need &= np.arange(n) == li
         if self._phase not in (Phase.FORM_UP, Phase.TRACK, Phase.OCCUPY, Phase.ATTACK):
             need[:] = False
-        run = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, need)
+        run = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, need, path)
 
         if self._phase is Phase.FORM_UP:
             self._maybe_end_form_up(live, leader, t_s, events)
         if self._phase in (Phase.FORM_UP, Phase.TRACK) and run.ok[li]:
             self._set_phase(Phase.OCCUPY, events, f"leader {leader.sysid} run-in clear")
         in_range = sc.distance_m <= mission.ours.missile_range_m
-        if self._phase is Phase.OCCUPY and bool(in_range.any()):
+        # Some UAV in missile range attacks whatever the phase was: a good shot never waits
+        # for the leader's run-in (a pursuing target may bring itself into range).
+        if (self._phase in (Phase.FORM_UP, Phase.TRACK, Phase.OCCUPY)
+                and bool(in_range.any())):
             self._set_phase(Phase.ATTACK, events, "in missile range")
 
         # Per-UAV task.
@@ -649,7 +690,7 @@ class Planner:
         rank = {"occupy": 1, "escape": 2}
         order = sorted(range(n), key=lambda i: (i != li, rank.get(tasks[i], 3), i))
         setpoints = self._deconflict(live, setpoints, order, t_s, events)
-        releases = self._releases(live, track, sc, t_s, events, li, tasks[li] == "occupy")
+        releases = self._releases(live, track, sc, t_s, events, li)
 
         # Per-UAV values as Python floats: one tolist per array, not a float() per value.
         cols = {name: getattr(sc, name).tolist() for name in _UAV_COLUMNS}
@@ -665,6 +706,108 @@ class Planner:
                                                 strict=True))]
         return Decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
                         tuple(setpoints), tuple(releases), tuple(events))
+
+    def _observe(self, track: TrackState, t_s: float, rel_t: FloatArray) -> HeadingFit:
+        """Record the track's heading (1 Hz) and the bearing error of its nose to the
+        nearest live UAV (``rel_t`` (n, 2) in its frame); return its motion fit, as of now."""
+        if track.track_id != self._hist_track:
+            self._hist_track, self._hist_t, self._hist_theta = track.track_id, [], []
+            self._hist_error = []
+        if not self._hist_t or t_s - self._hist_t[-1] >= _HISTORY_DT_S - 1e-9:
+            last = self._hist_theta[-1] if self._hist_theta else track.theta_rad
+            self._hist_t.append(t_s)
+            self._hist_theta.append(last + float(wrap_pi(track.theta_rad - last)))
+            j = int(np.argmin(np.hypot(rel_t[:, 0], rel_t[:, 1])))
+            self._hist_error.append(math.atan2(rel_t[j, 1], rel_t[j, 0]))
+            while t_s - self._hist_t[0] > _HISTORY_S:
+                del self._hist_t[0], self._hist_theta[0], self._hist_error[0]
+            self._fit = fit_heading(np.array(self._hist_t), np.array(self._hist_theta))
+        unwrapped = self._hist_theta[-1] + float(wrap_pi(track.theta_rad - self._hist_theta[-1]))
+        return self._fit.advanced(t_s - self._hist_t[-1], unwrapped)
+
+    def _pursuing(self) -> bool:
+        """Does the target steer at our nearest UAV? Over the last _PURSUIT_WINDOW_S its turns
+        (heading change per second) agree in sign with its nose's bearing error to the
+        nearest UAV, or the error is already small, at nearly every sample, and it turned
+        at some. A weave agrees about half the time, a straight target never turns."""
+        t = np.array(self._hist_t)
+        recent = t >= t[-1] - _PURSUIT_WINDOW_S if t.size else t.astype(bool)
+        if int(recent.sum()) < 6:
+            return False
+        rate = np.diff(np.array(self._hist_theta)[recent]) / np.diff(t[recent])
+        error = np.array(self._hist_error)[recent][:-1]
+        turning = np.abs(rate) > _PURSUIT_MIN_RATE_RADPS
+        agree = (turning & (np.sign(rate) == np.sign(error))) | (
+            np.abs(error) < _PURSUIT_ON_NOSE_RAD)
+        return bool(agree.mean() >= 0.85 and turning.sum() >= 3)
+
+    def _pursuit_model(self, rel_t: FloatArray, psi0: FloatArray, v_mps: FloatArray,
+                       target_v_mps: float) -> _PathOf:
+        """The target's path if it keeps turning at its bank limit toward our nearest UAV:
+        the UAV judged flies its option, the others their present velocity. Rolled out at
+        _PREDICT_DT_S, vectorised over (UAV, option)."""
+        u_t = float(max_turn_rate(target_v_mps, self.mission.enemy.bank_max_rad))
+        t = _PREDICT_T
+        ox = rel_t[:, 0, None] + v_mps[:, None] * np.cos(psi0)[:, None] * t  # (n, K)
+        oy = rel_t[:, 1, None] + v_mps[:, None] * np.sin(psi0)[:, None] * t
+        dt = _PREDICT_DT_S
+
+        def path(sel: IntArray, ux: FloatArray, uy: FloatArray) -> _Path:
+            s, n_j, n_k = ux.shape
+            x, y, th = np.zeros((s, n_j)), np.zeros((s, n_j)), np.zeros((s, n_j))
+            tx, ty, dth = np.empty(ux.shape), np.empty(ux.shape), np.empty(ux.shape)
+            others = np.ones((s, ox.shape[0]), dtype=bool)
+            others[np.arange(s), sel] = False  # the judged UAV flies its option instead
+            for k in range(n_k):
+                tx[..., k], ty[..., k], dth[..., k] = x, y, th
+                # The nearest UAV at this sample: the option's own point or another's.
+                d_own = np.hypot(ux[..., k] - x, uy[..., k] - y)
+                d_o = np.hypot(ox[None, None, :, k] - x[..., None],
+                               oy[None, None, :, k] - y[..., None])
+                d_o = np.where(others[:, None, :], d_o, np.inf)
+                j = np.argmin(d_o, -1)
+                near_o = np.take_along_axis(d_o, j[..., None], -1)[..., 0]
+                own = d_own <= near_o
+                aim_x = np.where(own, ux[..., k], ox[j, k])
+                aim_y = np.where(own, uy[..., k], oy[j, k])
+                error = wrap_pi(np.arctan2(aim_y - y, aim_x - x) - th)
+                u = u_t * np.clip(error / _PURSUIT_ON_NOSE_RAD, -1.0, 1.0)
+                mid = th + 0.5 * u * dt
+                x = x + target_v_mps * dt * np.cos(mid)
+                y = y + target_v_mps * dt * np.sin(mid)
+                th = th + u * dt
+            return tx, ty, dth
+
+        return path
+
+    def _lane_steering(self, tasks: Sequence[str], track: TrackState, fleet: FloatArray,
+                       rel_t: FloatArray, side: float
+                       ) -> tuple[BoolArray, FloatArray, FloatArray]:
+        """Which UAVs fly the TRACK lane (task "track", ahead of the target along the lane's
+        heading, outside its radar range), their commanded courses (n,) and lane points
+        (n, 2); one numpy pass that both guidance paths take, so they agree bit for bit.
+
+        Head-on along the lane (psi = pi from the lane's heading), cut toward it by the
+        lateral error over a look-ahead of _LANE_LOOKAHEAD_S, and turning toward that course
+        no faster than u_max (what a turn-rate command does)."""
+        af, p = self.mission.airframe, self.mission.planner
+        lane_y = side * self._lane_offset_m(track.v_mps)
+        lane_theta = self._lane_theta_rad
+        lane_h = np.array([math.cos(lane_theta), math.sin(lane_theta)])
+        lane_left = np.array([-lane_h[1], lane_h[0]])
+        offset = fleet[:, :2] - np.array([track.x_m, track.y_m])
+        along, across = offset @ lane_h, offset @ lane_left
+        on_lane = (np.array([t == "track" for t in tasks]) & (along > 0.0)
+                   & (np.hypot(rel_t[:, 0], rel_t[:, 1])
+                      > self.mission.enemy.side.radar_range_m * _RANGE_MARGIN))
+        theta = fleet[:, 2]
+        cut = np.clip(np.arctan2(lane_y - across, _LANE_LOOKAHEAD_S * fleet[:, 3]),
+                      -_LANE_CUT_RAD, _LANE_CUT_RAD)
+        turn_max = max_turn_rate(fleet[:, 3], af.bank_max_rad) * p.course_lead_s
+        step = np.clip(wrap_pi(lane_theta + math.pi - cut - theta), -turn_max, turn_max)
+        lane_aim = (np.array([track.x_m, track.y_m]) + along[:, None] * lane_h
+                    + lane_y * lane_left)
+        return on_lane, theta + step, lane_aim
 
     def _guidance(self, live: Sequence[VehicleState], tasks: Sequence[str], li: int,
                   track: TrackState, fleet: FloatArray, rel_t: FloatArray, sc: CycleScores,
@@ -683,12 +826,10 @@ class Planner:
         is_slot, is_escape, occupy, egress = (np.array([t == name for t in tasks])
                                               for name in ("slot", "escape", "occupy", "egress"))
 
-        # VSG at the gate / pseudo point (track, escape) or at the slot (slot); one call.
-        gate = self._gate(fleet[:, 3], track.v_mps, side)  # (2,) target frame
-        gate_w = target + gate[0] * h + gate[1] * left
-        far = np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))
-        track_aim = np.where(far[:, None], gate_w[None, :], sc.pseudo_xy)
-        aim = np.where(is_escape[:, None], sc.pseudo_xy, track_aim)
+        # VSG at the pseudo point (track, escape) or at the slot (slot); one call. A "track"
+        # UAV still ahead of the target and outside its radar range flies the lane instead.
+        on_lane, lane_course, lane_aim = self._lane_steering(tasks, track, fleet, rel_t, side)
+        aim = sc.pseudo_xy.copy()
         point_vel = np.empty((n, 2))
         point_vel[:] = track.v_mps * h
         slot_rows = np.flatnonzero(is_slot)
@@ -699,6 +840,9 @@ class Planner:
         theta, v_now = fleet[:, 2], fleet[:, 3]
         u_vsg = self._vsg(fleet[:, :4], aim, point_vel)
         course = theta + u_vsg * p.course_lead_s
+        if on_lane.any():
+            course = np.where(on_lane, lane_course, course)
+            aim = np.where(on_lane[:, None], lane_aim, aim)
         cruise = np.array([self._cruise[v.sysid] for v in live])
         speed = np.where(is_escape, af.v_max_mps, cruise)
         if slot_rows.size:
@@ -752,14 +896,9 @@ class Planner:
         tx, ty = track.x_m, track.y_m
         hc, hs = math.cos(track.theta_rad), math.sin(track.theta_rad)
         lc, ls = -hs, hc  # left = (-h_y, h_x)
-        gate = self._gate(fleet[:, 3], track.v_mps, side)  # (2,) target frame
-        g0, g1 = float(gate[0]), float(gate[1])
-        gate_x, gate_y = tx + g0 * hc + g1 * lc, ty + g0 * hs + g1 * ls
-        far = (np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))).tolist()
         pseudo = sc.pseudo_xy.tolist()
         rows = fleet.tolist()
-        aim = [pseudo[i] if tasks[i] == "escape" else ([gate_x, gate_y] if far[i] else pseudo[i])
-               for i in range(n)]
+        aim = [list(xy) for xy in pseudo]
         pvx, pvy = track.v_mps * hc, track.v_mps * hs
         point_vel = [(pvx, pvy)] * n
         slot_rows = [i for i, t in enumerate(tasks) if t == "slot"]
@@ -792,6 +931,11 @@ class Planner:
             u = gain * omega + um * min(max(error / layer, -1.0), 1.0)
             course[i] = r[2] + min(max(u, -um), um) * lead_s
             speed[i] = af.v_max_mps if tasks[i] == "escape" else self._cruise[live[i].sysid]
+        if "track" in tasks:  # the lane, from the one numpy pass both paths take
+            lane, lane_course, lane_aim = self._lane_steering(tasks, track, fleet, rel_t, side)
+            for i in np.flatnonzero(lane).tolist():
+                course[i] = float(lane_course[i])
+                aim[i] = lane_aim[i].tolist()
         if slot_rows:
             cos_t = np.cos(fleet[:, 2]).tolist()
             sin_t = np.sin(fleet[:, 2]).tolist()
@@ -952,35 +1096,38 @@ class Planner:
                 py.append(dy + vy * t)
         return bool(px) and bool((np.hypot(px, py) < safe_m).any())
 
-    def _gate(self, v_mps: FloatArray, target_v_mps: float, side: float) -> FloatArray:
-        """The TRACK gate in the target frame: the sector-edge pseudo point led by one turn.
+    def _lane_offset_m(self, target_v_mps: float) -> float:
+        """How far beside the target's track a UAV flies head-on before its run-in (TRACK).
 
-        The pseudo point at radar range on the sector edge is ``E``; a 90-degree turn at the
-        fleet's cruise speed moves a head-on UAV one turn radius ``R`` toward the track and
-        ``R`` forward while the target closes ``V_T * (pi/2) / u_max``; the gate is ``E`` pushed
-        out by that much, so a UAV crossing it can still turn in before the sector edge.
+        Sized from the speeds and turn radii, not tuned to one geometry. The run-in ends on
+        the enemy's sector edge (half-width ``b``, the prediction's margins) flying inward
+        along it: a relative velocity ``-s (cos b, sin b)`` at our top speed ``V`` against the
+        target's ``V_T`` needs ``s = V_T cos b + sqrt(V^2 - V_T^2 sin^2 b)`` and a heading
+        ``psi_f`` (target frame) with ``V cos psi_f = V_T - s cos b``. Turning from head-on
+        (``psi = pi``) to ``psi_f`` at cruise speed moves a UAV ``R (1 + cos psi_f)`` toward
+        the track (``R`` the cruise turn radius); the sector edge at radar range is
+        ``D_R sin b`` out. The lane is their sum. A target too fast to fly along the edge
+        (no real ``s``) gets the widest turn, ``cos psi_f = 1``. Where on the lane to turn is
+        not decided here: the run-in prediction commits when an option is clear.
         """
-        key = (target_v_mps, side, self.params.sector_margin_beta)
-        gate = self._gates.get(key)
-        if gate is None:  # the same every cycle while the target keeps its speed
-            beta = self.params.sector_margin_beta
-            turn = self._gate_turns.get(beta)
-            if turn is None:  # the fleet's turn and the sector edge: fixed for the mission
-                af, e = self.mission.airframe, self.mission.enemy
-                half = beta * e.radar_width_rad / 2.0
-                v = float(np.mean(list(self._cruise.values())))
-                u = float(max_turn_rate(v, af.bank_max_rad))
-                r_radar = e.side.radar_range_m
-                turn = self._gate_turns[beta] = (r_radar * math.cos(half), r_radar
-                                                 * math.sin(half), v / u, u)
-            edge_x, edge_y, radius, u = turn
-            gate = np.array([edge_x + radius + target_v_mps * (math.pi / 2) / u,
-                             side * (edge_y + radius)])
-            gate.flags.writeable = False
-            if len(self._gates) > 64:
-                self._gates.clear()
-            self._gates[key] = gate
-        return gate
+        lane = self._lanes.get(target_v_mps)
+        if lane is None:
+            af, e = self.mission.airframe, self.mission.enemy
+            half = min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi / 2)
+            cos_b, sin_b = math.cos(half), math.sin(half)
+            v, v_t = af.v_max_mps, target_v_mps
+            disc = v * v - (v_t * sin_b) ** 2
+            cos_f = 1.0
+            if disc > 0.0:
+                s_mps = v_t * cos_b + math.sqrt(disc)
+                cos_f = min(max((v_t - s_mps * cos_b) / v, -1.0), 1.0)
+            cruise = float(np.mean(list(self._cruise.values())))
+            radius_m = cruise / float(max_turn_rate(cruise, af.bank_max_rad))
+            lane = (e.side.radar_range_m * _RANGE_MARGIN * sin_b + radius_m * (1.0 + cos_f))
+            if len(self._lanes) > 64:
+                self._lanes.clear()
+            self._lanes[target_v_mps] = lane
+        return lane
 
     def _relative_T(self, n: int) -> FloatArray:
         """``T`` of ``n`` UAVs against one target (constant for a fleet size)."""
@@ -994,12 +1141,15 @@ class Planner:
 
     def _run_in(self, rel_xy: FloatArray, psi0: FloatArray, v_mps: FloatArray,
                 target_v_mps: float, side: float, prev: FloatArray, sc: CycleScores,
-                need: FloatArray) -> _RunIn:
+                need: FloatArray, path: _Path | _PathOf | None = None) -> _RunIn:
         """Predict the fan of turn-and-run-in options and pick the best clear one per UAV.
 
         rel_xy (n, 2) target frame, psi0 (n,) headings relative to the target's, ``need`` (n,)
-        bool: which UAVs to evaluate (the others come back not ok). The target is assumed
-        to keep its course and speed over the horizon (as the candidates do). Closed form,
+        bool: which UAVs to evaluate (the others come back not ok). ``path`` is the target's
+        predicted ``(x, y, dtheta)`` over _PREDICT_T in its frame now when it turns or weaves
+        (:func:`~gcs_occupy.model.motion.predict_path`): then every (UAV, option, sample) is
+        judged in the target's predicted frame at that sample (:meth:`_judge_on_path`).
+        Without it the target keeps its course and speed (as the candidates do). Closed form,
         vectorised, no loop over options: each option (J of them) is sampled every
         _PREDICT_DT_S over the horizon (K samples); its first hit and its first sample in
         the enemy's zone decide it. The turning samples are judged once per turn rate (they
@@ -1012,7 +1162,7 @@ class Planner:
         sel = np.flatnonzero(need)
         if sel.size == 0:
             return out
-        mission, af, e, pr = self.mission, self.mission.airframe, self.mission.enemy, self.params
+        mission, af, e = self.mission, self.mission.airframe, self.mission.enemy
         rel_xy, psi0, v_mps, prev = rel_xy[sel], psi0[sel], v_mps[sel], prev[sel]
         s = sel.size
         fan = self._fans.get(side)
@@ -1070,6 +1220,10 @@ class Planner:
             hit &= -(x * cos_p + y * sin_p) >= dist * cos_bore
             return zone, hit
 
+        if path is not None:
+            return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps,
+                                     *self._judge_on_path(judge, path, sel, rel_xy, psi0,
+                                                          v_mps, w, tau, cos_h, sin_h))
         # While turning (t < tau) a sample depends on the option only through its rate row
         # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
         n_k = _PREDICT_T.size
@@ -1151,6 +1305,59 @@ class Planner:
         hpsi = np.arctan2(np.where(past, sin_h[jj], table[rr, row, 3, kk]),
                           np.where(past, cos_h[jj], table[rr, row, 2, kk]))
 
+        return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps, has_hit, rr,
+                                 jj, kk, hx, hy, hpsi)
+
+    def _judge_on_path(self, judge: Callable[[FloatArray, FloatArray, FloatArray, FloatArray],
+                                             tuple[BoolArray, BoolArray]],
+                       path: _Path | _PathOf, sel: IntArray, rel_xy: FloatArray,
+                       psi0: FloatArray, v_mps: FloatArray, w: FloatArray, tau: FloatArray,
+                       cos_h: FloatArray, sin_h: FloatArray
+                       ) -> tuple[BoolArray, IntArray, IntArray, IntArray, FloatArray,
+                                  FloatArray, FloatArray]:
+        """The run-in options against a turning or weaving target's predicted path: every
+        (UAV, option, sample) judged in the target's frame at that sample (its position
+        ``path`` x, y, its heading turned by dtheta; or what ``path(sel, x, y)`` predicts
+        for the options' own paths x, y (s, J, K), for a target that reacts to them).
+        Returns has_hit (s, J), the clear
+        options' (UAV row, option, first-hit sample) and the hit points and headings there
+        in the target's frame at the hit."""
+        af = self.mission.airframe
+        t = _PREDICT_T[None, None, :]
+        p0 = psi0[:, None, None]
+        psi = p0 + w[..., None] * np.minimum(t, tau[..., None])  # (s, J, K)
+        arc = _arc_planes(psi, np.sin(p0), np.cos(p0),
+                          v_mps[:, None, None] / w[..., None])  # (s, J, 4, K)
+        straight = af.v_max_mps * np.maximum(t - tau[..., None], 0.0)  # after the turn
+        ux = arc[:, :, 0] + straight * cos_h[None, :, None] + rel_xy[:, 0, None, None]
+        uy = arc[:, :, 1] + straight * sin_h[None, :, None] + rel_xy[:, 1, None, None]
+        tx, ty, dth = path(sel, ux, uy) if callable(path) else path
+        px, py = ux - tx, uy - ty
+        cd, sd = np.cos(dth), np.sin(dth)  # into the target's frame at each sample
+        x, y = px * cd + py * sd, py * cd - px * sd
+        cos_p = arc[:, :, 2] * cd + arc[:, :, 3] * sd
+        sin_p = arc[:, :, 3] * cd - arc[:, :, 2] * sd
+        zone, hit = judge(x, y, cos_p, sin_p)
+        n_k = _PREDICT_T.size
+        has_hit: BoolArray = np.asarray(hit.any(-1))
+        first: IntArray = np.where(has_hit, hit.argmax(-1), n_k - 1)  # (s, J)
+        # Exposure before the first hit: any zone sample earlier than it.
+        exposed = (zone & (np.arange(n_k) < first[..., None])).any(-1)
+        rr, jj = np.nonzero(has_hit & ~exposed)
+        kk: IntArray = first[rr, jj]
+        hpsi: FloatArray = np.arctan2(sin_p[rr, jj, kk], cos_p[rr, jj, kk])
+        return has_hit, rr, jj, kk, x[rr, jj, kk], y[rr, jj, kk], hpsi
+
+    def _pick_run_in(self, out: _RunIn, sel: IntArray, n: int, heading: FloatArray,
+                     prev: FloatArray, sc: CycleScores, target_v_mps: float,
+                     has_hit: BoolArray, rr: IntArray, jj: IntArray, kk: IntArray,
+                     hx: FloatArray, hy: FloatArray, hpsi: FloatArray) -> _RunIn:
+        """Score the clear options (rows ``rr`` = UAV of ``sel``, ``jj`` = option, hit at
+        sample ``kk``, hit points ``hx, hy, hpsi`` in the target frame) and fill ``out``
+        with each UAV's best; see :meth:`_run_in`."""
+        if rr.size == 0:
+            return out
+        af, pr = self.mission.airframe, self.params
         # F and P at the hit point. The indices depend on relative geometry only, so they
         # are evaluated in the target frame (target at the origin, heading 0).
         s_hit, threat_hit = situation_pair_at_target(
@@ -1192,12 +1399,11 @@ class Planner:
         return out
 
     def _releases(self, live: Sequence[VehicleState], track: TrackState, sc: CycleScores,
-                  t_s: float, events: list[str], li: int, leader_running_in: bool
-                  ) -> list[Release]:
+                  t_s: float, events: list[str], li: int) -> list[Release]:
         """Weapon release (spec 4): D <= D_M and P >= P_release; see the module doc for more.
 
-        The leader shoots first: while it is flying a clear run-in and has not released on
-        this track yet, wingmen hold fire (they are its back-up, not its competition).
+        Of the UAVs whose shot is good, the one with the highest P releases; the leader wins
+        a tie (its priority is a tie-break, never a reason for a good shot to wait).
         """
         if self._phase not in (Phase.OCCUPY, Phase.ATTACK):
             return []
@@ -1213,11 +1419,11 @@ class Planner:
         can = ((sc.distance_m <= ours.missile_range_m) & (p_now >= self.params.p_release)
                & (sc.m == 0.0) & (boresight <= ours.missile_off_boresight_rad)
                & np.array([v.missiles_left > 0 for v in live]))
-        if leader_running_in and self._leader not in self._released:
-            can &= np.arange(len(live)) == li
         if not can.any():
             return []
-        i = int(np.argmax(np.where(can, sc.P, -np.inf)))
+        p_can = np.where(can, sc.P, -np.inf)
+        best = np.flatnonzero(p_can == p_can.max())
+        i = li if li in best else int(best[0])
         self._last_release_s = t_s
         v = live[i]
         self._released.add(v.sysid)

@@ -283,7 +283,7 @@ def test_no_release_without_missiles_and_one_release_per_interval(mission):
     assert len(planner.plan(vehicles, [track], later).releases) == 1
 
 
-def test_wingmen_hold_fire_while_the_leader_runs_in(mission):
+def test_a_wingman_with_a_good_shot_fires_while_the_leader_runs_in(mission):
     planner = planner_in_track(mission)
     track = initial_track(mission, x_m=0.0, y_m=0.0, theta_rad=0.0)
     # Wingman UAV1 abeam at 2.5 km; the leader 5.4 km away outside the sector, running in
@@ -298,10 +298,22 @@ def test_wingmen_hold_fire_while_the_leader_runs_in(mission):
     assert d.uav(1).distance_m <= mission.ours.missile_range_m and d.uav(1).m == 0.0
     p_wingman = d.uav(1).P
     assert p_wingman >= mission.planner.p_release
-    assert d.releases == ()
-    # The leader out of the fight (lost): the wingman may fire.
-    d = planner.plan([vehicles[0], vehicles[2]], [track], 1.1)
-    assert d.leader_sysid == 1 and [r.sysid for r in d.releases] == [1]
+    # The leader's priority is no reason for a good shot to wait.
+    assert [r.sysid for r in d.releases] == [1]
+
+
+def test_equally_good_shots_go_to_the_leader(mission):
+    planner = planner_in_track(mission)
+    track = initial_track(mission, x_m=0.0, y_m=0.0, theta_rad=0.0)
+    # Mirror images about the target's track: the same range, P and geometry.
+    vehicles = [
+        VehicleState(1, 0.0, 2500.0, 1000.0, -math.pi / 2, 450.0, missiles_left=2),
+        VehicleState(2, 0.0, -2500.0, 1000.0, math.pi / 2, 450.0, missiles_left=2),
+    ]
+    d = planner.plan(vehicles, [track], 1.0)
+    p_1, p_2 = d.uav(1).P, d.uav(2).P
+    assert p_1 == pytest.approx(p_2) and p_1 >= mission.planner.p_release
+    assert [r.sysid for r in d.releases] == [2]
 
 
 # -- leader loss and determinism ---------------------------------------------------------

@@ -30,6 +30,9 @@ from gcs_occupy import engagement
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.model import formation_slot, max_turn_rate, wrap_pi
 from gcs_occupy.planner import (
+    _LANE_CUT_RAD,
+    _LANE_LOOKAHEAD_S,
+    _RANGE_MARGIN,
     _SEP_HORIZON_S,
     _SEP_OFFSETS_RAD,
     _SLOT_SPEED_GAIN,
@@ -118,11 +121,13 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
     target = np.array([track.x_m, track.y_m])
     h = np.array([math.cos(track.theta_rad), math.sin(track.theta_rad)])
     left = np.array([-h[1], h[0]])
-    gate = planner._gate(fleet[:, 3], track.v_mps, side)
-    gate_w = target[:2] + gate[0] * h + gate[1] * left
-    far = np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))
-    track_aim = np.where(far[:, None], gate_w[None, :], sc.pseudo_xy)
-    aim = np.where(np.array([t == "escape" for t in tasks])[:, None], sc.pseudo_xy, track_aim)
+    lane_y = side * planner._lane_offset_m(track.v_mps)
+    lane_theta = planner._lane_theta_rad
+    lane_h = np.array([math.cos(lane_theta), math.sin(lane_theta)])
+    lane_left = np.array([-lane_h[1], lane_h[0]])
+    along = (fleet[:, :2] - target) @ lane_h
+    across = (fleet[:, :2] - target) @ lane_left
+    aim = sc.pseudo_xy.copy()
     u_track = planner._vsg(fleet[:, :4], aim, (track.v_mps * h)[None, :].repeat(n, 0))
     u_max = max_turn_rate(fleet[:, 3], af.bank_max_rad)
     setpoints: list[Setpoint] = []
@@ -145,6 +150,18 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
             hit_w = target[:2] + run.hit_xy[i, 0] * h + run.hit_xy[i, 1] * left
             setpoints.append(planner._course(v, v.theta_rad + step, speed, "occupy",
                                              (float(hit_w[0]), float(hit_w[1]))))
+        elif (task == "track" and along[i] > 0.0 and math.hypot(rel_t[i, 0], rel_t[i, 1])
+              > planner.mission.enemy.side.radar_range_m * _RANGE_MARGIN):
+            # The lane (along the heading a weave swings about): head-on, cut toward it over
+            # the look-ahead, at most u_max.
+            cut = float(np.clip(math.atan2(lane_y - across[i], _LANE_LOOKAHEAD_S * v.v_mps),
+                                -_LANE_CUT_RAD, _LANE_CUT_RAD))
+            turn = float(u_max[i]) * p.course_lead_s
+            step = float(np.clip(wrap_pi(lane_theta + math.pi - cut - v.theta_rad),
+                                 -turn, turn))
+            lane_w = target[:2] + along[i] * lane_h + lane_y * lane_left
+            setpoints.append(planner._course(v, v.theta_rad + step, planner._cruise[v.sysid],
+                                             task, (float(lane_w[0]), float(lane_w[1]))))
         else:
             speed = af.v_max_mps if task == "escape" else planner._cruise[v.sysid]
             setpoints.append(planner._course(
@@ -253,33 +270,35 @@ class _Checked(Planner):
 # Recorded with the per-UAV code checking every cycle (re-recorded when the in-process runner
 # moved onto the bundled fleet's scene, issue 11, and again when it read the vehicles and the
 # target as the scene reports them, with the planner as it was before its speed-up, which the
-# optimised planner reproduces exactly): phase events, releases (t, sysid, range, P), the
-# number of deconflict events, and fsum over every cycle's setpoints of course, speed and
-# lead x + y.
+# optimised planner reproduces exactly; and when the planner generalised, issue 10 item 5:
+# the lane, the longer run-in horizon, the release rule): phase events, releases (t, sysid,
+# range, P), the number of deconflict events, and fsum over every cycle's setpoints of course,
+# speed and lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
-        cycles=1345, deconflict=3,
-        events=[(0.1, "phase CONNECT->ARM_TAKEOFF"), (0.1, "phase ARM_TAKEOFF->FORM_UP"),
-                (0.1, "attack side left of the track"),
-                (30.1, "phase FORM_UP->TRACK (form-up timeout)"),
-                (56.2, "phase TRACK->OCCUPY (leader 2 run-in clear)"),
-                (129.5, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 2 on 14729217 at 2981 m P=0.89"),
-                (129.6, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.5, 2, 2980.6438601065583, 0.8920489590721095)],
-        sums=(11531.805503935937, 1737669.9795820266, 69970982.02923605),
-        tasks={"egress": 150, "occupy": 972, "slot": 1122, "track": 1791}),
+        cycles=968, deconflict=1,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+                (0.1, 'attack side left of the track'),
+                (30.1, 'phase FORM_UP->TRACK (form-up timeout)'),
+                (44.2, 'phase TRACK->OCCUPY (leader 2 run-in clear)'),
+                (91.80000000000001, 'phase OCCUPY->ATTACK (in missile range)'),
+                (91.80000000000001, 'release 2 on 14729217 at 2967 m P=0.91'),
+                (91.9, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(91.80000000000001, 2, 2966.9444201805504, 0.9148437516747195)],
+        sums=(9643.865267957972, 1271147.4184430984, 48041887.416509174),
+        tasks={'slot': 882, 'track': 813, 'occupy': 1059, 'egress': 150}),
     12: dict(
-        cycles=1345, deconflict=21,
-        events=[(0.1, "phase CONNECT->ARM_TAKEOFF"), (0.1, "phase ARM_TAKEOFF->FORM_UP"),
-                (0.1, "attack side right of the track"), (0.1, "phase FORM_UP->TRACK (formed up)"),
-                (56.1, "phase TRACK->OCCUPY (leader 1 run-in clear)"),
-                (92.4, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 1 on 14729217 at 3000 m P=0.89"),
-                (129.6, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.5, 1, 2999.9270867127825, 0.8907056000795076)],
-        sums=(45757.51859739683, 7149938.753291427, 318801610.3028474),
-        tasks={"egress": 600, "escape": 19, "occupy": 4020, "slot": 6160, "track": 5341}),
+        cycles=957, deconflict=15,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+                (0.1, 'attack side right of the track'),
+                (0.1, 'phase FORM_UP->TRACK (formed up)'),
+                (45.1, 'phase TRACK->OCCUPY (leader 1 run-in clear)'),
+                (90.7, 'phase OCCUPY->ATTACK (in missile range)'),
+                (90.7, 'release 1 on 14729217 at 2971 m P=0.90'),
+                (90.80000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(90.7, 1, 2970.7248327571347, 0.9036823533016926)],
+        sums=(27027.266506183794, 4986879.235967627, 131845240.99719188),
+        tasks={'track': 2617, 'slot': 4950, 'occupy': 3317, 'egress': 600}),
 }
 
 
@@ -299,7 +318,7 @@ def test_engagement_decisions_match_the_per_uav_code(n: int, tmp_path: Path,
     assert len(decisions) == frozen["cycles"]
     # Every cycle against the target was checked (the egress after the kill has none), and
     # the runs exercise slots, run-ins and course offsets.
-    assert planner.checks["guidance"] == sum(1 for d in decisions if d.uavs) > 1200
+    assert planner.checks["guidance"] == sum(1 for d in decisions if d.uavs) > 800
     assert planner.checks["deconflict"] == planner.checks["guidance"]
     assert planner.checks["form_up"] > 0 and planner.checks["offsets"] > 0
 
