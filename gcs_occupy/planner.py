@@ -758,19 +758,21 @@ class Planner:
             tx, ty, dth = np.empty(ux.shape), np.empty(ux.shape), np.empty(ux.shape)
             others = np.ones((s, ox.shape[0]), dtype=bool)
             others[np.arange(s), sel] = False  # the judged UAV flies its option instead
+            blocked = np.where(others, 0.0, np.inf)[:, None, :]  # (s, 1, n): not the judged
             for k in range(n_k):
                 tx[..., k], ty[..., k], dth[..., k] = x, y, th
-                # The nearest UAV at this sample: the option's own point or another's.
-                d_own = np.hypot(ux[..., k] - x, uy[..., k] - y)
-                d_o = np.hypot(ox[None, None, :, k] - x[..., None],
-                               oy[None, None, :, k] - y[..., None])
-                d_o = np.where(others[:, None, :], d_o, np.inf)
+                # The nearest UAV at this sample: the option's own point or another's
+                # (squared distances; the error off the nose as one arctan2 of cross, dot).
+                own_x, own_y = ux[..., k], uy[..., k]
+                d_own = (own_x - x) ** 2 + (own_y - y) ** 2
+                dx_o, dy_o = ox[:, k] - x[..., None], oy[:, k] - y[..., None]  # (s, J, n)
+                d_o = dx_o * dx_o + dy_o * dy_o + blocked
                 j = np.argmin(d_o, -1)
-                near_o = np.take_along_axis(d_o, j[..., None], -1)[..., 0]
-                own = d_own <= near_o
-                aim_x = np.where(own, ux[..., k], ox[j, k])
-                aim_y = np.where(own, uy[..., k], oy[j, k])
-                error = wrap_pi(np.arctan2(aim_y - y, aim_x - x) - th)
+                own = d_own <= np.min(d_o, -1)
+                dx = np.where(own, own_x, ox[j, k]) - x
+                dy = np.where(own, own_y, oy[j, k]) - y
+                c, sn = np.cos(th), np.sin(th)
+                error = np.arctan2(c * dy - sn * dx, c * dx + sn * dy)
                 u = u_t * np.clip(error / _PURSUIT_ON_NOSE_RAD, -1.0, 1.0)
                 mid = th + 0.5 * u * dt
                 x = x + target_v_mps * dt * np.cos(mid)
