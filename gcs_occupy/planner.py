@@ -20,15 +20,25 @@ passed. The attack therefore needs a *lead turn* started well before the sector 
 wide lateral offset. In the target's frame (x along its heading, y to its left) this is plain
 geometry, and the planner does it in three steps:
 
-* **TRACK** - every UAV not in a formation slot steers (variable-structure guidance,
-  :func:`vsg_turn_rate`) at the *gate*: the pseudo point at the enemy's radar range on the
-  sector edge (``beta * alpha / 2`` off its nose) led by one 90-degree turn at cruise speed
-  (one turn radius outward and the distance the target covers during that turn forward).
-  Inside the enemy's radar range the plain pseudo point is used, which takes a UAV out of the
-  sector by the shortest way (the paper's purpose for it).
+* **TRACK** - every UAV not in a formation slot, while it is ahead of the target and outside
+  its radar range, flies the *lane*: head-on, a lateral offset beside the target's track
+  (along the heading a weave swings about), cut toward it over a 15 s look-ahead. The offset
+  is sized from the speeds and turn radii (:meth:`Planner._lane_offset_m`): the sector edge
+  at radar range plus the sideways travel of the turn from head-on to the heading that runs
+  in along the sector edge at our top speed against the target's; no constant tuned to one
+  target. Where on the lane to turn in is the run-in prediction's decision. Otherwise (close
+  in, abeam or behind) a UAV steers (variable-structure guidance, :func:`vsg_turn_rate`) at
+  its plain pseudo point, which takes it out of the sector by the shortest way (the paper's
+  purpose for it).
 * **OCCUPY** - every cycle the planner predicts, in closed form and vectorised over a fan of
   options, the path of a turn toward the target's track (relative headings 30..150 degrees,
-  four turn rates) followed by a straight run-in at top speed. An option is *clear* when its
+  three turn rates) followed by a straight run-in at top speed, over 120 s. The target is
+  predicted, not assumed straight: its heading history (1 Hz, 150 s) is fitted with a steady
+  turn or a sinusoidal weave (:mod:`gcs_occupy.model.motion`), and a target whose turns
+  follow our nearest UAV is taken as pursuing and rolled out turning at its bank limit toward
+  the nearest of the option's own path and the others' present velocities; the options are
+  then judged in the target's predicted frame at each sample (straight targets keep the
+  closed-form fast path). An option is *clear* when its
   predicted path stays out of the enemy's sector within its radar range (with margins) until
   it first reaches a *hit point*: within 0.9 D_M of the target, outside the sector, the target
   within our missile's off-boresight limit and ``P >= P_release`` there. Among clear options
@@ -39,10 +49,12 @@ geometry, and the planner does it in three steps:
   the target's track, moving with the target); ``CycleScores.best_xy`` (the unconstrained best
   candidate, usually right behind the target and unreachable for a slower UAV) is reported
   beside it. The leader committing to a run-in moves the phase from TRACK to OCCUPY.
-* **ATTACK** - once any UAV is within D_M: release when ``D <= D_M`` and ``P >= P_release``
-  (spec 4), and also only from outside the enemy's sector (``m == 0``) and with the target
-  within the missile's off-boresight limit, one release per cycle fleet-wide (highest ``P``)
-  and at most one per ``release_interval_s`` on a track, so a hit can be reported before the
+* **ATTACK** - once any UAV is within D_M (from FORM_UP, TRACK or OCCUPY: a pursuing target
+  can bring itself into range before the leader's run-in is clear): release when
+  ``D <= D_M`` and ``P >= P_release`` (spec 4), and also only from outside the enemy's
+  sector (``m == 0``) and with the target within the missile's off-boresight limit, one
+  release per cycle fleet-wide (highest ``P``) and at most one per ``release_interval_s`` on
+  a track, so a hit can be reported before the
   next missile is spent. Any UAV whose shot is good releases: the leader's priority is only
   the tie-break between equally good shots (a wingman with P 0.9 inside D_M does not hold
   fire while the leader is still running in: the target may not give a second chance).
@@ -54,7 +66,7 @@ without a position fix, so it keeps its present course at its cruise speed inste
 ``course``: a heading and a speed need no fix, and it stays roughly with the formation) and does
 not hold up the form-up; from OCCUPY on
 each UAV, wingmen included, flies its own clear run-in when it has one (each UAV is scored,
-the paper's table has P per UAV), else the gate / pseudo point. A UAV without a clear run-in
+the paper's table has P per UAV), else the lane / pseudo point. A UAV without a clear run-in
 that is inside the enemy's sector within 1.25 radar ranges steers at its pseudo point (the
 fastest way out), whatever its task. Last, a deconfliction pass keeps ``2 D_safe`` between
 the commanded tracks over the next 15 s: UAVs are settled in priority order (leader, run-ins,
@@ -168,7 +180,7 @@ class Setpoint:
 
     ``lead_xy_m`` is a point ``carrot_time_s`` ahead on the commanded course (for autopilots
     that fly to positions). ``aim_xy_m`` is the point guidance is steering at (pseudo point,
-    gate, slot or placeholder), ``None`` for pure course commands. ``loiter`` means: circle
+    lane point, slot or placeholder), ``None`` for pure course commands. ``loiter`` means: circle
     ``lead_xy_m`` at ``loiter_radius_m`` (HOLD); ``task`` says why (slot, track, escape,
     occupy, egress, hold, takeoff, lead, course).
     """
@@ -815,7 +827,8 @@ class Planner:
                   track: TrackState, fleet: FloatArray, rel_t: FloatArray, sc: CycleScores,
                   run: _RunIn, side: float) -> list[Setpoint]:
         """Setpoints for this cycle's tasks, vectorised over the UAVs (one VSG call for the
-        gate / pseudo point / slot steering, one course-setpoint pass)."""
+        pseudo point / slot steering, one course-setpoint pass; the lane from
+        :meth:`_lane_steering`)."""
         p, af = self.mission.planner, self.mission.airframe
         n = len(live)
         if n <= _SMALL_FLEET:
