@@ -32,7 +32,7 @@ def variations(mission: Mission, quick: bool) -> Iterator[tuple[str, Mission, di
     if quick:
         return
     e = mission.enemy
-    for d_deg in (-10.0, 10.0):
+    for d_deg in (-25.0, -10.0, 10.0, 25.0):
         yield (f"target heading {math.degrees(e.theta_rad) + d_deg:.0f} deg",
                dataclasses.replace(mission, enemy=dataclasses.replace(
                    e, theta_rad=e.theta_rad + math.radians(d_deg))), {})
@@ -40,8 +40,9 @@ def variations(mission: Mission, quick: bool) -> Iterator[tuple[str, Mission, di
         yield (f"target start x {e.x_m / 1000 + dx_km:.0f} km",
                dataclasses.replace(mission, enemy=dataclasses.replace(
                    e, x_m=e.x_m + 1000.0 * dx_km)), {})
-    yield ("target speed 480 m/s",
-           dataclasses.replace(mission, enemy=dataclasses.replace(e, speed_mps=480.0)), {})
+    for v_mps in (480.0, 600.0):
+        yield (f"target speed {v_mps:.0f} m/s",
+               dataclasses.replace(mission, enemy=dataclasses.replace(e, speed_mps=v_mps)), {})
     for motion in ("weave", "pursue"):
         yield (f"target {motion}s", dataclasses.replace(mission, enemy=dataclasses.replace(
             e, motion=motion, turn_rate_radps=math.radians(3.0))), {})
