@@ -61,7 +61,8 @@ def test_variant_destroyed_with_no_loss_no_lock_and_safe_separation(mission, nam
 
 def test_pursuing_target_destroyed_with_no_loss(mission):
     # What holds today against a pursuer; its sector exposure (13 s) is still above the lock
-    # time (the open part of item 5, see the README's planner notes).
+    # time: the open part of issue 10 item 5 (the UAV it pursues cannot leave a nose that
+    # follows it once inside its radar range; a tactic that keeps it out is still to come).
     variant = _enemy(mission, motion="pursue", turn_rate_radps=math.radians(3.0))
     r = run_engagement(variant, seed=1)
     assert r.outcome is Outcome.TARGET_DESTROYED, r.summary()
