@@ -298,7 +298,9 @@ _LANE_CUT_RAD = math.radians(60.0)
 #: A UAV this far inside 1.25 radar ranges and in the sector escapes via its pseudo point.
 _ESCAPE_RANGE_FACTOR = 1.25
 #: Deconfliction: look-ahead and the course offsets tried, smallest first.
-_SEP_HORIZON_S = 15.0
+_SEP_HORIZON_S = 25.0
+#: The deconfliction's sample times over the look-ahead (s).
+_SEP_T = np.linspace(0.0, _SEP_HORIZON_S, 51)
 _SEP_OFFSETS_RAD = np.radians([0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0, 90.0, -90.0])
 #: Wingman speed trim on the along-track slot error (1/s).
 _SLOT_SPEED_GAIN = 0.05
@@ -335,6 +337,33 @@ def _arc_planes(psi: FloatArray, sin_psi0: FloatArray, cos_psi0: FloatArray,
     np.multiply(radius, np.subtract(sin, sin_psi0), out=out[..., 0, :])
     np.multiply(radius, np.subtract(cos_psi0, cos), out=out[..., 1, :])
     return out
+
+
+def _turn_paths(state: FloatArray, course_rad: FloatArray, u_max_radps: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Positions x, y (n, O, T) at ``_SEP_T`` of UAVs ``state`` (n, 4: x, y, heading, speed)
+    turning from their heading toward each course (n, O) at their turn-rate limit (n,), then
+    flying it straight at their present speed: the deconfliction's prediction of what the
+    autopilot flies (its ``error / course_lead_s`` law saturates at the limit for any turn
+    that matters here). Closed form: an arc, then a line."""
+    theta0 = state[:, 2, None, None]
+    err = wrap_pi(course_rad - state[:, 2, None])[:, :, None]  # (n, O, 1)
+    u = np.maximum(u_max_radps, 1e-9)[:, None, None]
+    t = _SEP_T[None, None, :]
+    t_turn = np.abs(err) / u  # (n, O, 1)
+    ta = np.minimum(t, t_turn)  # time spent turning
+    rate = np.sign(err) * u
+    small = np.abs(err) < 1e-6
+    safe_rate = np.where(small, 1.0, rate)
+    head = theta0 + rate * ta
+    # Arc displacement (v / rate)(sin(head) - sin(theta0)), straight when there is no turn.
+    arc_x = np.where(small, ta * np.cos(theta0), (np.sin(head) - np.sin(theta0)) / safe_rate)
+    arc_y = np.where(small, ta * np.sin(theta0), (np.cos(theta0) - np.cos(head)) / safe_rate)
+    line = t - ta
+    v = state[:, 3, None, None]
+    x = state[:, 0, None, None] + v * (arc_x + line * np.cos(head))
+    y = state[:, 1, None, None] + v * (arc_y + line * np.sin(head))
+    return np.asarray(x), np.asarray(y)
 
 
 def _xy(a: FloatArray) -> tuple[float, float]:
@@ -1004,60 +1033,53 @@ class Planner:
 
     def _deconflict(self, live: Sequence[VehicleState], setpoints: list[Setpoint],
                     order: Sequence[int], t_s: float, events: list[str]) -> list[Setpoint]:
-        """Keep ``2 D_safe`` between commanded tracks over the next ``_SEP_HORIZON_S``.
+        """Keep ``2 D_safe`` between the UAVs' predicted paths over the next ``_SEP_HORIZON_S``.
 
         UAVs are settled in priority order (leader, run-ins, escapes, the rest); each later
-        UAV whose commanded velocity would pass closer than that to a settled one takes the
-        smallest course offset that clears every settled UAV (or, failing that, the one
-        that keeps the most distance). Linear extrapolation.
+        UAV whose path would pass closer than that to a settled one takes the smallest course
+        offset that clears every settled UAV (or, failing that, the one that keeps the most
+        distance). A path is the UAV's turn from its present heading onto the commanded course
+        at its bank limit, then straight (:func:`_turn_paths`), not a straight line along the
+        commanded course: at a 5.5 km turn radius a 90 degree turn takes some 25 s, and a
+        wingman heading for its slot crossed a leader turning onto its lane while both
+        straight lines looked clear (issue 10 item 5, paper_6_3 batch seed 1).
 
-        Vectorised over (UAV, offset, other UAV): the closest approach of every UAV's every
-        offset to every other UAV's commanded velocity is computed at once; only a UAV that
-        takes an offset changes its velocity, and then its column is recomputed before the
-        UAVs after it are settled (the same result as settling them one by one).
+        Vectorised over (UAV, offset, other UAV, time): only a UAV that takes an offset
+        changes its path, and then its column is recomputed before the UAVs after it are
+        settled (the same result as settling them one by one).
         """
         n = len(live)
         if n < 2:
             return setpoints
         safe = 2.0 * self.params.safe_distance_m
-        if n <= _SMALL_FLEET and not self._any_too_close(live, setpoints, order, safe):
-            return setpoints  # the usual case, told without the (n, O, n) arrays
-        pos = np.array([[v.x_m, v.y_m] for v in live])
+        loiter = np.array([sp.loiter for sp in setpoints])
         course = np.array([sp.course_rad for sp in setpoints])
-        speed = np.array([sp.speed_mps for sp in setpoints])
-        # x and y planes: reductions over a length-2 axis are slow in numpy.
-        vel_x, vel_y = speed * np.cos(course), speed * np.sin(course)  # (n,)
+        state = np.array([[v.x_m, v.y_m, v.theta_rad, v.v_mps] for v in live])
+        # A loitering UAV's setpoint course is its heading: it is predicted straight.
         opt = course[:, None] + _SEP_OFFSETS_RAD  # (n, O)
-        opt_x, opt_y = speed[:, None] * np.cos(opt), speed[:, None] * np.sin(opt)  # (n, O)
-        dp_x = pos[None, :, 0] - pos[:, None, 0]  # dp[i, j] = pos[j] - pos[i], (n, n)
-        dp_y = pos[None, :, 1] - pos[:, None, 1]
-
-        def closest(rows: IntArray | slice, cols: IntArray | slice) -> FloatArray:
-            """Closest approach (len(rows), O, len(cols)) of ``rows`` flying each offset to
-            ``cols`` flying their commanded velocity, over the look-ahead."""
-            dx, dy = dp_x[rows][:, None, cols], dp_y[rows][:, None, cols]  # (r, 1, c)
-            vx = vel_x[cols][None, None, :] - opt_x[rows][:, :, None]  # (r, O, c)
-            vy = vel_y[cols][None, None, :] - opt_y[rows][:, :, None]
-            dv2 = np.maximum(vx * vx + vy * vy, 1e-9)
-            t_min = np.minimum(np.maximum(-(dx * vx + dy * vy) / dv2, 0.0), _SEP_HORIZON_S)
-            return np.asarray(np.hypot(dx + vx * t_min, dy + vy * t_min))
-
+        u_max = max_turn_rate(state[:, 3], self.mission.airframe.bank_max_rad)
         rank = np.empty(n, dtype=np.int_)
         rank[np.asarray(order, dtype=np.int_)] = np.arange(n)
         before = rank[None, :] < rank[:, None]  # j is settled before i, (n, n)
-        dist = closest(slice(None), slice(None))  # (n, O, n)
-        loiter = np.array([sp.loiter for sp in setpoints])
-        worst = np.where(before[:, None, :], dist, np.inf).min(-1)  # (n, O)
-        if not ((worst[:, 0] < safe) & ~loiter).any():
-            return setpoints  # the usual case: nobody needs an offset
+        # The commanded paths first (the usual case: nobody needs an offset).
+        cur_x, cur_y = _turn_paths(state, course[:, None], u_max)  # (n, 1, T)
+        cur_x, cur_y = cur_x[:, 0], cur_y[:, 0]  # (n, T)
+        d0 = np.hypot(cur_x[None] - cur_x[:, None], cur_y[None] - cur_y[:, None]).min(-1)
+        if not ((np.where(before, d0, np.inf).min(-1) < safe) & ~loiter).any():
+            return setpoints
+        opt_x, opt_y = _turn_paths(state, opt, u_max)  # (n, O, T)
+
+        def closest(i: int) -> FloatArray:
+            """Closest approach (O, n) of UAV i flying each offset to every UAV's path."""
+            return np.asarray(np.hypot(opt_x[i][:, None] - cur_x[None],
+                                       opt_y[i][:, None] - cur_y[None]).min(-1))
 
         out = list(setpoints)
         moved: set[int] = set()
-        stale = False  # a UAV has taken an offset: the rows settled after it are recomputed
         for i in order:
             if loiter[i]:
                 continue
-            w = np.where(before[i], dist[i], np.inf).min(-1) if stale else worst[i]
+            w = np.where(before[i][None, :], closest(i), np.inf).min(-1)  # (O,)
             if not w[0] < safe:
                 continue
             clear = np.flatnonzero(w >= safe)
@@ -1071,45 +1093,14 @@ class Planner:
                 sp, course_rad=float(np.mod(new_course, 2 * math.pi)),
                 lead_xy_m=(live[i].x_m + lead * math.cos(new_course),
                            live[i].y_m + lead * math.sin(new_course)))
-            vel_x[i], vel_y[i] = opt_x[i, k], opt_y[i, k]
+            cur_x[i], cur_y[i] = opt_x[i, k], opt_y[i, k]  # the UAVs after i see its new path
             moved.add(live[i].sysid)
-            later = np.flatnonzero(rank > rank[i])
-            if later.size:  # the UAVs settled after i see its new velocity
-                dist[later, :, i] = closest(later, np.array([i]))[:, :, 0]
-                stale = True
         for sid in sorted(moved):
             # One event per episode (an episode ends after 5 s without a course offset).
             if t_s - self._deconflict_last_s.get(sid, -math.inf) > 5.0:
                 events.append(f"deconflict {sid}")
             self._deconflict_last_s[sid] = t_s
         return out
-
-    @staticmethod
-    def _any_too_close(live: Sequence[VehicleState], setpoints: Sequence[Setpoint],
-                       order: Sequence[int], safe_m: float) -> bool:
-        """Whether :meth:`_deconflict` has anybody to offset: some UAV not loitering whose
-        commanded velocity passes within ``safe_m`` of one settled before it, over the
-        look-ahead. Its zero-offset closest approaches, the same operations on Python floats
-        (numpy's cos, sin and hypot over the pairs), so the same answer."""
-        course = [sp.course_rad for sp in setpoints]
-        speed = [sp.speed_mps for sp in setpoints]
-        vel_x = [v * c for v, c in zip(speed, np.cos(course).tolist(), strict=True)]
-        vel_y = [v * s for v, s in zip(speed, np.sin(course).tolist(), strict=True)]
-        px: list[float] = []
-        py: list[float] = []
-        for k, i in enumerate(order):
-            if setpoints[i].loiter:
-                continue
-            vi = live[i]
-            for j in order[:k]:  # settled before i
-                vj = live[j]
-                dx, dy = vj.x_m - vi.x_m, vj.y_m - vi.y_m
-                vx, vy = vel_x[j] - vel_x[i], vel_y[j] - vel_y[i]
-                dv2 = max(vx * vx + vy * vy, 1e-9)
-                t = min(max(-(dx * vx + dy * vy) / dv2, 0.0), _SEP_HORIZON_S)
-                px.append(dx + vx * t)
-                py.append(dy + vy * t)
-        return bool(px) and bool((np.hypot(px, py) < safe_m).any())
 
     def _lane_offset_m(self, target_v_mps: float) -> float:
         """How far beside the target's track a UAV flies head-on before its run-in (TRACK).

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs_occupy.batch import draw_scenario, load_batch_spec, scenario_mission
 from gcs_occupy.engagement import run_engagement
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.model.motion import fit_heading, predict_path
@@ -68,6 +69,20 @@ def test_pursuing_target_destroyed_with_no_loss(mission):
     assert r.outcome is Outcome.TARGET_DESTROYED, r.summary()
     assert r.losses == [], r.summary()
     assert r.min_separation_m >= variant.planner.safe_distance_m, r.summary()
+
+
+@pytest.mark.parametrize("scenario", [4, 31])
+def test_batch_scenario_keeps_the_safe_distance(scenario):
+    # Scenarios of `occupy batch missions/paper_6_3.toml --seed 1` where two UAVs came within
+    # 211 m (a wingman for its slot crossing a leader turning onto its lane, then UAVs on
+    # converging turns): the deconfliction predicted straight lines along the commanded
+    # courses, which a 5.5 km turn radius takes some 25 s to reach.
+    spec, _ = load_batch_spec(MISSION_PATH, seed=1)
+    s = draw_scenario(spec, scenario)
+    m = scenario_mission(spec, s)
+    r = run_engagement(m, planner=Planner(m))
+    assert r.outcome is Outcome.TARGET_DESTROYED, r.summary()
+    assert r.min_separation_m >= m.planner.safe_distance_m, r.summary()
 
 
 def test_lane_is_sized_from_the_speeds_and_turn_radius(mission):

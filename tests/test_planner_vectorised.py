@@ -33,8 +33,8 @@ from gcs_occupy.planner import (
     _LANE_CUT_RAD,
     _LANE_LOOKAHEAD_S,
     _RANGE_MARGIN,
-    _SEP_HORIZON_S,
     _SEP_OFFSETS_RAD,
+    _SEP_T,
     _SLOT_SPEED_GAIN,
     Decision,
     Phase,
@@ -170,40 +170,56 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
     return setpoints
 
 
+def _ref_turn_path(v: VehicleState, course: float, u_max: float) -> list[tuple[float, float]]:
+    """Where ``v`` is at each of ``_SEP_T``, turning at ``u_max`` toward ``course`` then
+    flying it straight: one UAV, one sample at a time, on Python floats."""
+    err = math.remainder(course - v.theta_rad, 2 * math.pi)
+    rate = math.copysign(u_max, err)
+    out = []
+    for t in _SEP_T.tolist():
+        ta = min(t, abs(err) / u_max)
+        head = v.theta_rad + rate * ta
+        if abs(err) < 1e-6:
+            x, y = ta * math.cos(v.theta_rad), ta * math.sin(v.theta_rad)
+        else:
+            x = (math.sin(head) - math.sin(v.theta_rad)) / rate
+            y = (math.cos(v.theta_rad) - math.cos(head)) / rate
+        out.append((v.x_m + v.v_mps * (x + (t - ta) * math.cos(head)),
+                    v.y_m + v.v_mps * (y + (t - ta) * math.sin(head))))
+    return out
+
+
 def _ref_deconflict(planner: Planner, live: Sequence[VehicleState], setpoints: list[Setpoint],
                     order: Sequence[int], t_s: float, events: list[str]) -> list[Setpoint]:
     if len(live) < 2:
         return setpoints
     safe = 2.0 * planner.params.safe_distance_m
-    pos = np.array([[v.x_m, v.y_m] for v in live])
-    course = np.array([sp.course_rad for sp in setpoints])
-    speed = np.array([sp.speed_mps for sp in setpoints])
-    vel = speed[:, None] * np.stack([np.cos(course), np.sin(course)], -1)
+    bank = planner.mission.airframe.bank_max_rad
+    u_max = [float(max_turn_rate(v.v_mps, bank)) for v in live]
+    paths = [_ref_turn_path(v, sp.course_rad, u) for v, sp, u in zip(live, setpoints, u_max,
+                                                                     strict=True)]
     out = list(setpoints)
     moved: set[int] = set()
     settled: list[int] = []
     for i in order:
         if settled and not out[i].loiter:
-            dp = pos[settled] - pos[i]
-            c = course[i] + _SEP_OFFSETS_RAD
-            v_i = speed[i] * np.stack([np.cos(c), np.sin(c)], -1)
-            dv = vel[settled][None, :, :] - v_i[:, None, :]
-            dv2 = np.maximum((dv * dv).sum(-1), 1e-9)
-            t_min = np.clip(-(dp[None] * dv).sum(-1) / dv2, 0.0, _SEP_HORIZON_S)
-            closest = np.hypot(*np.moveaxis(dp[None] + dv * t_min[..., None], -1, 0))
-            worst = closest.min(-1)
+            c = [setpoints[i].course_rad + float(o) for o in _SEP_OFFSETS_RAD]
+            options = [_ref_turn_path(live[i], ck, u_max[i]) for ck in c]
+            worst = np.array([min(math.hypot(p[0] - q[0], p[1] - q[1])
+                                  for j in settled for p, q in zip(opt, paths[j], strict=True))
+                              for opt in options])
             if worst[0] < safe:
                 clear = np.flatnonzero(worst >= safe)
                 k = int(clear[0]) if clear.size else int(np.argmax(worst))
                 if k:
                     sp = out[i]
-                    new_course = float(c[k])
+                    new_course = c[k]
                     lead = planner.mission.planner.carrot_time_s * sp.speed_mps
                     out[i] = dataclasses.replace(
                         sp, course_rad=float(np.mod(new_course, 2 * math.pi)),
                         lead_xy_m=(live[i].x_m + lead * math.cos(new_course),
                                    live[i].y_m + lead * math.sin(new_course)))
-                    vel[i] = v_i[k]
+                    paths[i] = options[k]
                     moved.add(live[i].sysid)
         settled.append(i)
     for sid in sorted(moved):
@@ -271,12 +287,13 @@ class _Checked(Planner):
 # moved onto the bundled fleet's scene, issue 11, and again when it read the vehicles and the
 # target as the scene reports them, with the planner as it was before its speed-up, which the
 # optimised planner reproduces exactly; and when the planner generalised, issue 10 item 5:
-# the lane, the longer run-in horizon, the release rule): phase events, releases (t, sysid,
+# the lane, the longer run-in horizon, the release rule; and when the deconfliction predicted
+# each UAV's turn instead of a straight line): phase events, releases (t, sysid,
 # range, P), the number of deconflict events, and fsum over every cycle's setpoints of course,
 # speed and lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
-        cycles=968, deconflict=1,
+        cycles=968, deconflict=2,
         events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
                 (0.1, 'attack side left of the track'),
                 (30.1, 'phase FORM_UP->TRACK (form-up timeout)'),
@@ -285,10 +302,10 @@ FROZEN: dict[int, dict[str, Any]] = {
                 (91.80000000000001, 'release 2 on 14729217 at 2967 m P=0.91'),
                 (91.9, 'phase ATTACK->EGRESS (target destroyed)')],
         releases=[(91.80000000000001, 2, 2966.9444201805504, 0.9148437516747195)],
-        sums=(9643.865267957972, 1271147.4184430984, 48041887.416509174),
-        tasks={'slot': 882, 'track': 813, 'occupy': 1059, 'egress': 150}),
+        sums=(10240.42537818504, 1265028.5693057165, 54611961.51204487),
+        tasks={'slot': 882, 'track': 585, 'occupy': 1287, 'egress': 150}),
     12: dict(
-        cycles=957, deconflict=15,
+        cycles=957, deconflict=13,
         events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
                 (0.1, 'attack side right of the track'),
                 (0.1, 'phase FORM_UP->TRACK (formed up)'),
@@ -297,8 +314,8 @@ FROZEN: dict[int, dict[str, Any]] = {
                 (90.7, 'release 1 on 14729217 at 2971 m P=0.90'),
                 (90.80000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
         releases=[(90.7, 1, 2970.7248327571347, 0.9036823533016926)],
-        sums=(27027.266506183794, 4986879.235967627, 131845240.99719188),
-        tasks={'track': 2617, 'slot': 4950, 'occupy': 3317, 'egress': 600}),
+        sums=(27371.054457819417, 4976838.216053549, 139633503.77082995),
+        tasks={'track': 2477, 'slot': 4950, 'occupy': 3457, 'egress': 600}),
 }
 
 
@@ -411,30 +428,3 @@ def test_small_fleet_guidance_on_floats_is_the_array_guidance_bit_for_bit(
     assert {"slot", "track", "occupy"} <= set(checked)
 
 
-def test_the_quick_deconfliction_check_agrees_with_the_arrays(tmp_path: Path) -> None:
-    """Planner._any_too_close says whether the (n, O, n) pass would offset anybody: the same
-    answer in crowded and in spread scenes (and nothing changes when it says no)."""
-    mission = mission_of(12, tmp_path)
-    rng = np.random.default_rng(8)
-    answers = Counter[bool]()
-    for scene in range(200):
-        n = int(rng.integers(2, 13))
-        spread = float(rng.choice([2000.0, 8000.0, 40_000.0]))
-        live = [VehicleState(s + 1, float(rng.uniform(-spread, spread)),
-                             float(rng.uniform(-spread, spread)), 1000.0,
-                             float(rng.uniform(-math.pi, math.pi)), 450.0) for s in range(n)]
-        planner = Planner(mission)
-        setpoints = [planner._course(v, float(rng.uniform(0.0, 2 * math.pi)),
-                                     float(rng.uniform(300.0, 500.0)), "track", None)
-                     for v in live]
-        if scene % 4 == 0:
-            setpoints[int(rng.integers(n))] = planner._loiter(live[0])
-        order = [int(i) for i in rng.permutation(n)]
-        quick = Planner._any_too_close(live, setpoints, order, 2.0 * planner.params.safe_distance_m)
-        want = _ref_deconflict(Planner(mission), live, setpoints, order, 1.0, [])
-        if not quick:
-            assert want == setpoints  # nobody needed an offset
-        got = planner._deconflict(live, setpoints, order, 1.0, [])
-        assert_same(got, want, f"scene {scene}")
-        answers[quick] += 1
-    assert answers[True] > 20 and answers[False] > 20
