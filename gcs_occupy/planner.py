@@ -298,9 +298,9 @@ _LANE_CUT_RAD = math.radians(60.0)
 #: A UAV this far inside 1.25 radar ranges and in the sector escapes via its pseudo point.
 _ESCAPE_RANGE_FACTOR = 1.25
 #: Deconfliction: look-ahead and the course offsets tried, smallest first.
-_SEP_HORIZON_S = 25.0
+_SEP_HORIZON_S = 20.0
 #: The deconfliction's sample times over the look-ahead (s).
-_SEP_T = np.linspace(0.0, _SEP_HORIZON_S, 51)
+_SEP_T = np.linspace(0.0, _SEP_HORIZON_S, 41)
 _SEP_OFFSETS_RAD = np.radians([0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0, 90.0, -90.0])
 #: Wingman speed trim on the along-track slot error (1/s).
 _SLOT_SPEED_GAIN = 0.05

@@ -302,10 +302,10 @@ FROZEN: dict[int, dict[str, Any]] = {
                 (91.80000000000001, 'release 2 on 14729217 at 2967 m P=0.91'),
                 (91.9, 'phase ATTACK->EGRESS (target destroyed)')],
         releases=[(91.80000000000001, 2, 2966.9444201805504, 0.9148437516747195)],
-        sums=(10240.42537818504, 1265028.5693057165, 54611961.51204487),
-        tasks={'slot': 882, 'track': 585, 'occupy': 1287, 'egress': 150}),
+        sums=(10288.527463715935, 1250159.074879327, 48786257.83925704),
+        tasks={'slot': 882, 'track': 742, 'occupy': 1130, 'egress': 150}),
     12: dict(
-        cycles=957, deconflict=13,
+        cycles=957, deconflict=14,
         events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
                 (0.1, 'attack side right of the track'),
                 (0.1, 'phase FORM_UP->TRACK (formed up)'),
@@ -314,8 +314,8 @@ FROZEN: dict[int, dict[str, Any]] = {
                 (90.7, 'release 1 on 14729217 at 2971 m P=0.90'),
                 (90.80000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
         releases=[(90.7, 1, 2970.7248327571347, 0.9036823533016926)],
-        sums=(27371.054457819417, 4976838.216053549, 139633503.77082995),
-        tasks={'track': 2477, 'slot': 4950, 'occupy': 3457, 'egress': 600}),
+        sums=(27272.731486201963, 4975224.014280715, 139614845.1200629),
+        tasks={'track': 2476, 'slot': 4950, 'occupy': 3458, 'egress': 600}),
 }
 
 
