@@ -69,7 +69,8 @@ each UAV, wingmen included, flies its own clear run-in when it has one (each UAV
 the paper's table has P per UAV), else the lane / pseudo point. A UAV without a clear run-in
 that is inside the enemy's sector within 1.25 radar ranges steers at its pseudo point (the
 fastest way out), whatever its task. Last, a deconfliction pass keeps ``2 D_safe`` between
-the commanded tracks over the next 15 s: UAVs are settled in priority order (leader, run-ins,
+the predicted paths (each UAV's turn onto its commanded course at its bank limit, then
+straight) over the next 20 s: UAVs are settled in priority order (leader, run-ins,
 escapes, the rest) and a later one takes the smallest course offset that clears the others.
 
 Turn-rate commands become setpoints the vehicle's own autopilot can fly (spec 1.4): a
