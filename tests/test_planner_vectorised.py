@@ -30,8 +30,11 @@ from gcs_occupy import engagement
 from gcs_occupy.mission import Mission, load_mission
 from gcs_occupy.model import formation_slot, max_turn_rate, wrap_pi
 from gcs_occupy.planner import (
-    _SEP_HORIZON_S,
+    _LANE_CUT_RAD,
+    _LANE_LOOKAHEAD_S,
+    _RANGE_MARGIN,
     _SEP_OFFSETS_RAD,
+    _SEP_T,
     _SLOT_SPEED_GAIN,
     Decision,
     Phase,
@@ -118,11 +121,13 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
     target = np.array([track.x_m, track.y_m])
     h = np.array([math.cos(track.theta_rad), math.sin(track.theta_rad)])
     left = np.array([-h[1], h[0]])
-    gate = planner._gate(fleet[:, 3], track.v_mps, side)
-    gate_w = target[:2] + gate[0] * h + gate[1] * left
-    far = np.hypot(rel_t[:, 0], rel_t[:, 1]) > float(np.hypot(*gate))
-    track_aim = np.where(far[:, None], gate_w[None, :], sc.pseudo_xy)
-    aim = np.where(np.array([t == "escape" for t in tasks])[:, None], sc.pseudo_xy, track_aim)
+    lane_y = side * planner._lane_offset_m(track.v_mps)
+    lane_theta = planner._lane_theta_rad
+    lane_h = np.array([math.cos(lane_theta), math.sin(lane_theta)])
+    lane_left = np.array([-lane_h[1], lane_h[0]])
+    along = (fleet[:, :2] - target) @ lane_h
+    across = (fleet[:, :2] - target) @ lane_left
+    aim = sc.pseudo_xy.copy()
     u_track = planner._vsg(fleet[:, :4], aim, (track.v_mps * h)[None, :].repeat(n, 0))
     u_max = max_turn_rate(fleet[:, 3], af.bank_max_rad)
     setpoints: list[Setpoint] = []
@@ -145,6 +150,18 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
             hit_w = target[:2] + run.hit_xy[i, 0] * h + run.hit_xy[i, 1] * left
             setpoints.append(planner._course(v, v.theta_rad + step, speed, "occupy",
                                              (float(hit_w[0]), float(hit_w[1]))))
+        elif (task == "track" and along[i] > 0.0 and math.hypot(rel_t[i, 0], rel_t[i, 1])
+              > planner.mission.enemy.side.radar_range_m * _RANGE_MARGIN):
+            # The lane (along the heading a weave swings about): head-on, cut toward it over
+            # the look-ahead, at most u_max.
+            cut = float(np.clip(math.atan2(lane_y - across[i], _LANE_LOOKAHEAD_S * v.v_mps),
+                                -_LANE_CUT_RAD, _LANE_CUT_RAD))
+            turn = float(u_max[i]) * p.course_lead_s
+            step = float(np.clip(wrap_pi(lane_theta + math.pi - cut - v.theta_rad),
+                                 -turn, turn))
+            lane_w = target[:2] + along[i] * lane_h + lane_y * lane_left
+            setpoints.append(planner._course(v, v.theta_rad + step, planner._cruise[v.sysid],
+                                             task, (float(lane_w[0]), float(lane_w[1]))))
         else:
             speed = af.v_max_mps if task == "escape" else planner._cruise[v.sysid]
             setpoints.append(planner._course(
@@ -153,40 +170,56 @@ def _ref_guidance(planner: Planner, live: Sequence[VehicleState], tasks: Sequenc
     return setpoints
 
 
+def _ref_turn_path(v: VehicleState, course: float, u_max: float) -> list[tuple[float, float]]:
+    """Where ``v`` is at each of ``_SEP_T``, turning at ``u_max`` toward ``course`` then
+    flying it straight: one UAV, one sample at a time, on Python floats."""
+    err = math.remainder(course - v.theta_rad, 2 * math.pi)
+    rate = math.copysign(u_max, err)
+    out = []
+    for t in _SEP_T.tolist():
+        ta = min(t, abs(err) / u_max)
+        head = v.theta_rad + rate * ta
+        if abs(err) < 1e-6:
+            x, y = ta * math.cos(v.theta_rad), ta * math.sin(v.theta_rad)
+        else:
+            x = (math.sin(head) - math.sin(v.theta_rad)) / rate
+            y = (math.cos(v.theta_rad) - math.cos(head)) / rate
+        out.append((v.x_m + v.v_mps * (x + (t - ta) * math.cos(head)),
+                    v.y_m + v.v_mps * (y + (t - ta) * math.sin(head))))
+    return out
+
+
 def _ref_deconflict(planner: Planner, live: Sequence[VehicleState], setpoints: list[Setpoint],
                     order: Sequence[int], t_s: float, events: list[str]) -> list[Setpoint]:
     if len(live) < 2:
         return setpoints
     safe = 2.0 * planner.params.safe_distance_m
-    pos = np.array([[v.x_m, v.y_m] for v in live])
-    course = np.array([sp.course_rad for sp in setpoints])
-    speed = np.array([sp.speed_mps for sp in setpoints])
-    vel = speed[:, None] * np.stack([np.cos(course), np.sin(course)], -1)
+    bank = planner.mission.airframe.bank_max_rad
+    u_max = [float(max_turn_rate(v.v_mps, bank)) for v in live]
+    paths = [_ref_turn_path(v, sp.course_rad, u) for v, sp, u in zip(live, setpoints, u_max,
+                                                                     strict=True)]
     out = list(setpoints)
     moved: set[int] = set()
     settled: list[int] = []
     for i in order:
         if settled and not out[i].loiter:
-            dp = pos[settled] - pos[i]
-            c = course[i] + _SEP_OFFSETS_RAD
-            v_i = speed[i] * np.stack([np.cos(c), np.sin(c)], -1)
-            dv = vel[settled][None, :, :] - v_i[:, None, :]
-            dv2 = np.maximum((dv * dv).sum(-1), 1e-9)
-            t_min = np.clip(-(dp[None] * dv).sum(-1) / dv2, 0.0, _SEP_HORIZON_S)
-            closest = np.hypot(*np.moveaxis(dp[None] + dv * t_min[..., None], -1, 0))
-            worst = closest.min(-1)
+            c = [setpoints[i].course_rad + float(o) for o in _SEP_OFFSETS_RAD]
+            options = [_ref_turn_path(live[i], ck, u_max[i]) for ck in c]
+            worst = np.array([min(math.hypot(p[0] - q[0], p[1] - q[1])
+                                  for j in settled for p, q in zip(opt, paths[j], strict=True))
+                              for opt in options])
             if worst[0] < safe:
                 clear = np.flatnonzero(worst >= safe)
                 k = int(clear[0]) if clear.size else int(np.argmax(worst))
                 if k:
                     sp = out[i]
-                    new_course = float(c[k])
+                    new_course = c[k]
                     lead = planner.mission.planner.carrot_time_s * sp.speed_mps
                     out[i] = dataclasses.replace(
                         sp, course_rad=float(np.mod(new_course, 2 * math.pi)),
                         lead_xy_m=(live[i].x_m + lead * math.cos(new_course),
                                    live[i].y_m + lead * math.sin(new_course)))
-                    vel[i] = v_i[k]
+                    paths[i] = options[k]
                     moved.add(live[i].sysid)
         settled.append(i)
     for sid in sorted(moved):
@@ -253,33 +286,36 @@ class _Checked(Planner):
 # Recorded with the per-UAV code checking every cycle (re-recorded when the in-process runner
 # moved onto the bundled fleet's scene, issue 11, and again when it read the vehicles and the
 # target as the scene reports them, with the planner as it was before its speed-up, which the
-# optimised planner reproduces exactly): phase events, releases (t, sysid, range, P), the
-# number of deconflict events, and fsum over every cycle's setpoints of course, speed and
-# lead x + y.
+# optimised planner reproduces exactly; and when the planner generalised, issue 10 item 5:
+# the lane, the longer run-in horizon, the release rule; and when the deconfliction predicted
+# each UAV's turn instead of a straight line): phase events, releases (t, sysid,
+# range, P), the number of deconflict events, and fsum over every cycle's setpoints of course,
+# speed and lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
-        cycles=1345, deconflict=3,
-        events=[(0.1, "phase CONNECT->ARM_TAKEOFF"), (0.1, "phase ARM_TAKEOFF->FORM_UP"),
-                (0.1, "attack side left of the track"),
-                (30.1, "phase FORM_UP->TRACK (form-up timeout)"),
-                (56.2, "phase TRACK->OCCUPY (leader 2 run-in clear)"),
-                (129.5, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 2 on 14729217 at 2981 m P=0.89"),
-                (129.6, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.5, 2, 2980.6438601065583, 0.8920489590721095)],
-        sums=(11531.805503935937, 1737669.9795820266, 69970982.02923605),
-        tasks={"egress": 150, "occupy": 972, "slot": 1122, "track": 1791}),
+        cycles=968, deconflict=2,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+                (0.1, 'attack side left of the track'),
+                (30.1, 'phase FORM_UP->TRACK (form-up timeout)'),
+                (44.2, 'phase TRACK->OCCUPY (leader 2 run-in clear)'),
+                (91.80000000000001, 'phase OCCUPY->ATTACK (in missile range)'),
+                (91.80000000000001, 'release 2 on 14729217 at 2967 m P=0.91'),
+                (91.9, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(91.80000000000001, 2, 2966.9444201805504, 0.9148437516747195)],
+        sums=(10288.527463715935, 1250159.074879327, 48786257.83925704),
+        tasks={'slot': 882, 'track': 742, 'occupy': 1130, 'egress': 150}),
     12: dict(
-        cycles=1345, deconflict=21,
-        events=[(0.1, "phase CONNECT->ARM_TAKEOFF"), (0.1, "phase ARM_TAKEOFF->FORM_UP"),
-                (0.1, "attack side right of the track"), (0.1, "phase FORM_UP->TRACK (formed up)"),
-                (56.1, "phase TRACK->OCCUPY (leader 1 run-in clear)"),
-                (92.4, "phase OCCUPY->ATTACK (in missile range)"),
-                (129.5, "release 1 on 14729217 at 3000 m P=0.89"),
-                (129.6, "phase ATTACK->EGRESS (target destroyed)")],
-        releases=[(129.5, 1, 2999.9270867127825, 0.8907056000795076)],
-        sums=(45757.51859739683, 7149938.753291427, 318801610.3028474),
-        tasks={"egress": 600, "escape": 19, "occupy": 4020, "slot": 6160, "track": 5341}),
+        cycles=957, deconflict=14,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+                (0.1, 'attack side right of the track'),
+                (0.1, 'phase FORM_UP->TRACK (formed up)'),
+                (45.1, 'phase TRACK->OCCUPY (leader 1 run-in clear)'),
+                (90.7, 'phase OCCUPY->ATTACK (in missile range)'),
+                (90.7, 'release 1 on 14729217 at 2971 m P=0.90'),
+                (90.80000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(90.7, 1, 2970.7248327571347, 0.9036823533016926)],
+        sums=(27272.731486201963, 4975224.014280715, 139614845.1200629),
+        tasks={'track': 2476, 'slot': 4950, 'occupy': 3458, 'egress': 600}),
 }
 
 
@@ -299,7 +335,7 @@ def test_engagement_decisions_match_the_per_uav_code(n: int, tmp_path: Path,
     assert len(decisions) == frozen["cycles"]
     # Every cycle against the target was checked (the egress after the kill has none), and
     # the runs exercise slots, run-ins and course offsets.
-    assert planner.checks["guidance"] == sum(1 for d in decisions if d.uavs) > 1200
+    assert planner.checks["guidance"] == sum(1 for d in decisions if d.uavs) > 800
     assert planner.checks["deconflict"] == planner.checks["guidance"]
     assert planner.checks["form_up"] > 0 and planner.checks["offsets"] > 0
 
@@ -402,22 +438,3 @@ def test_small_fleet_guidance_on_floats_is_the_array_guidance_bit_for_bit(
     assert {"slot", "track", "occupy"} <= set(checked)
 
 
-def test_the_quick_deconfliction_check_agrees_with_the_arrays(tmp_path: Path) -> None:
-    """Planner._any_too_close says whether the (n, O, n) pass would offset anybody: the same
-    answer in crowded and in spread scenes (and nothing changes when it says no)."""
-    mission = mission_of(12, tmp_path)
-    rng = np.random.default_rng(8)
-    answers = Counter[bool]()
-    for scene in range(200):
-        n = int(rng.integers(2, 13))
-        spread = float(rng.choice([2000.0, 8000.0, 40_000.0]))
-        live, setpoints, order = _random_scene(rng, mission, n, spread, scene % 4 == 0)
-        planner = Planner(mission)
-        quick = Planner._any_too_close(live, setpoints, order, 2.0 * planner.params.safe_distance_m)
-        want = _ref_deconflict(Planner(mission), live, setpoints, order, 1.0, [])
-        if not quick:
-            assert want == setpoints  # nobody needed an offset
-        got = planner._deconflict(live, setpoints, order, 1.0, [])
-        assert_same(got, want, f"scene {scene}")
-        answers[quick] += 1
-    assert answers[True] > 20 and answers[False] > 20

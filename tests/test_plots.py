@@ -35,7 +35,9 @@ MISSION_PATH = REPO / "missions" / "paper_6_3.toml"
 PNGS = (MAP_PNG, P_PNG, THREAT_PNG)
 RUN_NAME = "paper_6_3-20260101T000000Z"  # record.default_run_dir's shape
 _DT_S = 1.0
-_LOST_SYSID, _LOST_AT_S = 3, 110.0  # one wingman drops out, so the loss marker is drawn
+# one wingman drops out this long after the kill (so the planner's decisions stay the paper's),
+# and the loss marker is drawn
+_LOST_SYSID, _LOST_AFTER_KILL_S = 3, 2.0
 
 
 def _fly(mission_file: Path, folder: Path, max_cycles: int = 200) -> dict[str, Any]:
@@ -55,7 +57,7 @@ def _fly(mission_file: Path, folder: Path, max_cycles: int = 200) -> dict[str, A
     t = 0.0
     for k in range(max_cycles):
         t = k * _DT_S
-        if t >= _LOST_AT_S and _LOST_SYSID in vehicles:
+        if kill_t is not None and t >= kill_t + _LOST_AFTER_KILL_S and _LOST_SYSID in vehicles:
             del vehicles[_LOST_SYSID]
             losses.append({"sysid": _LOST_SYSID, "t_s": t, "cause": "link_lost"})
             recorder.event({"t_s": t, "event": "link_lost", "sysid": _LOST_SYSID})
@@ -181,7 +183,8 @@ def test_loaded_run_has_what_the_map_draws(recorded_run: Path) -> None:
     assert run.sysids == [1, 2, 3]
     assert run.outcome == "target_destroyed" and run.kill_t_s is not None
     assert [r.hit for r in run.releases] == [False, True]
-    assert run.losses == [(_LOST_SYSID, _LOST_AT_S, "link_lost")]
+    assert run.kill_t_s is not None
+    assert run.losses == [(_LOST_SYSID, run.kill_t_s + _LOST_AFTER_KILL_S, "link_lost")]
     assert {Phase.OCCUPY.value, Phase.ATTACK.value} <= {p for _, p in run.phase_changes}
     assert not any(math.isnan(v) for v in run.target[:, 0])
     assert run.skipped_lines == 0 and run.notes == []
