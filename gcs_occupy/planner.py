@@ -119,6 +119,7 @@ from .model import (
     total_advantage,
     vsg_turn_rate,
     wrap_pi,
+    wrap_pi_float,
 )
 from .model._types import BoolArray, FloatArray, IntArray
 from .model.capability import cooperative_indices, relative_capability
@@ -403,6 +404,7 @@ class Planner:
         self._hist_theta: list[float] = []
         self._hist_error: list[float] = []  # bearing of the nearest UAV off the target's nose
         self._fit = HeadingFit(0.0, 0.0)
+        self._pursuit: bool | None = None  # _pursuing() of the history as it is
         self._lane_theta_rad = 0.0  # the heading the TRACK lane runs along
         # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
         self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
@@ -768,20 +770,27 @@ class Planner:
         if not self._hist_t or t_s - self._hist_t[-1] >= _HISTORY_DT_S - 1e-9:
             last = self._hist_theta[-1] if self._hist_theta else track.theta_rad
             self._hist_t.append(t_s)
-            self._hist_theta.append(last + float(wrap_pi(track.theta_rad - last)))
+            self._hist_theta.append(last + wrap_pi_float(track.theta_rad - last))
             j = int(np.argmin(np.hypot(rel_t[:, 0], rel_t[:, 1])))
             self._hist_error.append(math.atan2(rel_t[j, 1], rel_t[j, 0]))
             while t_s - self._hist_t[0] > _HISTORY_S:
                 del self._hist_t[0], self._hist_theta[0], self._hist_error[0]
             self._fit = fit_heading(np.array(self._hist_t), np.array(self._hist_theta))
-        unwrapped = self._hist_theta[-1] + float(wrap_pi(track.theta_rad - self._hist_theta[-1]))
+            self._pursuit = None  # a new sample: decided again when asked
+        unwrapped = self._hist_theta[-1] + wrap_pi_float(track.theta_rad - self._hist_theta[-1])
         return self._fit.advanced(t_s - self._hist_t[-1], unwrapped)
 
     def _pursuing(self) -> bool:
         """Does the target steer at our nearest UAV? Over the last _PURSUIT_WINDOW_S its turns
         (heading change per second) agree in sign with its nose's bearing error to the
         nearest UAV, or the error is already small, at nearly every sample, and it turned
-        at some. A weave agrees about half the time, a straight target never turns."""
+        at some. A weave agrees about half the time, a straight target never turns.
+        Decided once per history sample (the history changes at 1 Hz, the cycle at 10)."""
+        if self._pursuit is None:
+            self._pursuit = self._pursuing_now()
+        return self._pursuit
+
+    def _pursuing_now(self) -> bool:
         t = np.array(self._hist_t)
         recent = t >= t[-1] - _PURSUIT_WINDOW_S if t.size else t.astype(bool)
         if int(recent.sum()) < 6:

@@ -22,6 +22,7 @@ from .frames import (
     theta_to_yaw,
     wrap_2pi,
     wrap_pi,
+    wrap_pi_float,
     yaw_to_theta,
 )
 from .indices import (
@@ -107,5 +108,6 @@ __all__ = [
     "vsg_turn_rate",
     "wrap_2pi",
     "wrap_pi",
+    "wrap_pi_float",
     "yaw_to_theta",
 ]

@@ -18,6 +18,7 @@ from pymap3d.ellipsoid import Ellipsoid
 from ._types import ArrayLike, FloatArray, as_float
 
 TWO_PI = 2.0 * np.pi
+_TWO_PI_FLOAT = 2.0 * math.pi
 _Num = TypeVar("_Num", float, FloatArray)
 
 
@@ -34,6 +35,13 @@ def wrap_2pi(angle_rad: ArrayLike) -> FloatArray:
 def wrap_pi(angle_rad: ArrayLike) -> FloatArray:
     """Angle mapped to [-pi, pi)."""
     return wrap_2pi(as_float(angle_rad) + np.pi) - np.pi
+
+
+def wrap_pi_float(angle_rad: float) -> float:
+    """:func:`wrap_pi` of one Python float, the same value bit for bit (Python's ``%`` is
+    numpy's mod for floats) without numpy's per-call cost."""
+    w = (angle_rad + math.pi) % _TWO_PI_FLOAT
+    return (0.0 if w >= _TWO_PI_FLOAT else w) - math.pi
 
 
 def theta_to_yaw(theta_rad: ArrayLike) -> FloatArray:

@@ -17,7 +17,7 @@ import numpy as np
 from ._types import ArrayLike, BoolArray, FloatArray, IntArray, as_float
 from .capability import cooperative_indices, relative_capability, total_advantage
 from .formation import normalise
-from .frames import wrap_pi
+from .frames import wrap_pi, wrap_pi_float
 from .indices import (
     DISTANCE_TAIL,
     HEIGHT_SCALE_M,
@@ -572,12 +572,6 @@ _TWO_PI = 2.0 * math.pi
 _TAIL = float(DISTANCE_TAIL)
 
 
-def _wrap_pi(a: float) -> float:
-    """:func:`~.frames.wrap_pi` of one float (Python's % is numpy's mod for floats)."""
-    w = (a + math.pi) % _TWO_PI
-    return (0.0 if w >= _TWO_PI else w) - math.pi
-
-
 def _speed_f(v: float) -> float:
     if v <= 0.6:
         return 1.0 - 0.1 * v
@@ -731,14 +725,14 @@ def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
         dx, dy = tx - ux, ty - uy
         dist = math.hypot(dx, dy)
         los, back = math.atan2(dy, dx), math.atan2(-dy, -dx)
-        ta = 1.0 - (abs(_wrap_pi(uth - los)) + abs(_wrap_pi(tth - los))) / two_pi
-        ta_e = 1.0 - (abs(_wrap_pi(tth - back)) + abs(_wrap_pi(uth - back))) / two_pi
+        ta = 1.0 - (abs(wrap_pi_float(uth - los)) + abs(wrap_pi_float(tth - los))) / two_pi
+        ta_e = 1.0 - (abs(wrap_pi_float(tth - back)) + abs(wrap_pi_float(uth - back))) / two_pi
         tr, tr_e = _range_f(dist, orm, orr), _range_f(dist, erm, err)
         tvi, tv_e = _speed_f(tv / uv), _speed_f(uv / tv)
         tsd, tsd_e = _distance_f(dist, orm, orr, ualt), _distance_f(dist, erm, err, talt)
         s = ow[0] * ta + ow[1] * tr + ow[2] * tvi + ow[3] * tsd
         s_e = ew[0] * ta_e + ew[1] * tr_e + ew[2] * tv_e + ew[3] * tsd_e
-        off = _wrap_pi(back - tth)
+        off = wrap_pi_float(back - tth)
         m = (1.0 if off > 0.0 else -1.0) if abs(off) < half else 0.0
         if m != 0.0:
             bearing = (tth + m * pseudo_turn) % two_pi
@@ -746,7 +740,7 @@ def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
                 bearing = 0.0
             radius = err if dist > err else pr.pseudo_range_factor_K * dist
             px, py = tx + radius * math.cos(bearing), ty + radius * math.sin(bearing)
-        elif abs(_wrap_pi(uth - tth)) >= math.pi / 2.0:
+        elif abs(wrap_pi_float(uth - tth)) >= math.pi / 2.0:
             px, py = tx, ty
         else:
             standoff = dist - orm
