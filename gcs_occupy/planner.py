@@ -120,6 +120,7 @@ from .model import (
     vsg_turn_rate,
     wrap_pi,
     wrap_pi_float,
+    wrap_pi_inplace,
 )
 from .model._types import BoolArray, FloatArray, IntArray
 from .model.capability import cooperative_indices, relative_capability
@@ -273,6 +274,8 @@ _OPT_FRACTION = np.tile(_TURN_FRACTION, _RUN_IN_RAD.size)  # (J,)
 #: option j turns at _TURN_FRACTION[j % 3], its row is _OPT_RATE_ROW[j] (+1 turning right).
 _RATE_SIGN = np.array([1.0, -1.0])
 _OPT_RATE_ROW = np.tile(np.arange(_TURN_FRACTION.size) * _RATE_SIGN.size, _RUN_IN_RAD.size)
+#: Option j's row when the table has the rows of one sign only: its fraction's.
+_OPT_FRACTION_ROW = np.tile(np.arange(_TURN_FRACTION.size), _RUN_IN_RAD.size)
 _PREDICT_DT_S = 1.0
 _PREDICT_HORIZON_S = 120.0
 _PREDICT_T = np.arange(0.0, _PREDICT_HORIZON_S, _PREDICT_DT_S)  # (K,)
@@ -408,6 +411,14 @@ class Planner:
         self._lane_theta_rad = 0.0  # the heading the TRACK lane runs along
         # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
         self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
+        # The run-in judge's limits (with the prediction's margins): cos of the sector's
+        # half-width and of the off-boresight limit, the zone's and the hit's ranges.
+        e = mission.enemy
+        self._judge_limits = (
+            math.cos(min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi)),
+            math.cos(_BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad),
+            e.side.radar_range_m * _RANGE_MARGIN,
+            _HIT_RANGE_FRACTION * mission.ours.missile_range_m)
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -1183,14 +1194,17 @@ class Planner:
         within reach of the target; the same decisions as judging all (UAV, J, K) samples.
         """
         n = rel_xy.shape[0]
-        out = _RunIn(ok=np.zeros(n), heading=np.full(n, np.nan), fraction=np.ones(n),
-                     hit_xy=np.full((n, 2), np.nan), hit_P=np.full(n, np.nan))
-        sel = np.flatnonzero(need)
-        if sel.size == 0:
-            return out
-        mission, af, e = self.mission, self.mission.airframe, self.mission.enemy
-        rel_xy, psi0, v_mps, prev = rel_xy[sel], psi0[sel], v_mps[sel], prev[sel]
+        # One block for the five outputs (fewer allocations): ok 0, fraction 1, the rest NaN.
+        block = np.full((6, n), np.nan)
+        block[0], block[2] = 0.0, 1.0
+        out = _RunIn(ok=block[0], heading=block[1], fraction=block[2], hit_xy=block[3:5].T,
+                     hit_P=block[5])
+        sel = need.nonzero()[0]
         s = sel.size
+        if s == 0:
+            return out
+        if s < n:
+            rel_xy, psi0, v_mps, prev = rel_xy[sel], psi0[sel], v_mps[sel], prev[sel]
         fan = self._fans.get(side)
         if fan is None:  # the options' headings toward the track: fixed per side
             heading = -side * _OPT_HEADING  # sin(heading) has the sign of -side
@@ -1198,11 +1212,14 @@ class Planner:
             for a in fan:
                 a.flags.writeable = False
         heading, cos_h, sin_h = fan
-        u_max = max_turn_rate(v_mps, af.bank_max_rad)
-        rate = _OPT_FRACTION[None, :] * u_max[:, None]  # (s, J)
+        v_max = self.mission.airframe.v_max_mps
+        cos_half, cos_bore, zone_m, hit_m = self._judge_limits
+        u_max = self._g_tan / np.maximum(v_mps, 1e-6)  # max_turn_rate(v_mps, bank_max)
+        rate = _OPT_FRACTION * u_max[:, None]  # (s, J)
         t = _PREDICT_T[None, None, :]
-        turn = wrap_pi(heading[None, :] - psi0[:, None])  # (s, J)
-        w = np.where(turn >= 0.0, rate, -rate)  # signed turn rate
+        turn = wrap_pi_inplace(heading - psi0[:, None])  # (s, J)
+        neg = turn < 0.0
+        w = np.where(neg, -rate, rate)  # signed turn rate (turn >= 0: +rate)
         tau = np.abs(turn) / rate
         p0 = psi0[:, None, None]
         # The arc, psi(t) = psi0 + w min(t, tau). While turning (t < tau) it depends on the
@@ -1210,39 +1227,47 @@ class Planner:
         # a table per UAV, so the sines and cosines (most of the cost) are taken over (s, R,
         # K) and once per option at the end of its turn instead of over (s, J, K): the same
         # numbers. Planes: the arc's x and y offsets, then cos and sin of the heading.
-        # Only the rows some option turns at (usually every option turns the same way).
-        rate_row = _OPT_RATE_ROW + (turn < 0.0)  # (s, J): w = -rate where turn < 0
-        used = np.zeros(2 * _TURN_FRACTION.size, dtype=bool)
-        used[rate_row] = True
-        rows_used = np.flatnonzero(used)
-        if rows_used.size < used.size:
-            rate_row = np.cumsum(used)[rate_row] - 1  # into the rows kept
-        w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
-                  * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)[:, rows_used]  # (s, R, 1)
+        # Only the rows some option turns at: every option of one relative heading turns
+        # the same way at each of the rates, so the rows are all six, or the three of one
+        # sign (usually both signs occur: a head-on UAV has options either way round).
+        any_neg = bool(neg.any())
+        if any_neg and not neg.all():
+            rate_row = _OPT_RATE_ROW + neg  # (s, J): w = -rate where turn < 0
+            w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
+                      * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)  # (s, R, 1)
+        else:  # one sign: rows of the fractions alone, (s, 3, 1), the same products
+            rate_row = np.broadcast_to(_OPT_FRACTION_ROW, neg.shape)
+            w_rate = _TURN_FRACTION[None, :, None] * u_max[:, None, None]
+            if any_neg:
+                w_rate = w_rate * -1.0
         sin0, cos0 = np.sin(p0), np.cos(p0)
         table = _arc_planes(p0 + w_rate * t, sin0, cos0,
                             v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
-        end = _arc_planes(p0 + w[..., None] * tau[..., None], sin0, cos0,
-                          v_mps[:, None, None] / w[..., None])  # (s, J, 4, 1)
-        end[:, :, 2, 0] = cos_h  # after the turn the option flies its heading
-        end[:, :, 3, 0] = sin_h
+        # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
+        # operations); after it the option flies its heading (cos_h, sin_h).
+        psi_end = p0[..., 0] + w * tau
+        radius_end = v_mps[:, None] / w
+        end_x = radius_end * (np.sin(psi_end) - sin0[..., 0])  # (s, J)
+        end_y = radius_end * (cos0[..., 0] - np.cos(psi_end))
         uav_rows = np.arange(s)[:, None]
         rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
         rel_y = rel_xy[:, 1, None, None]
-        cos_half = math.cos(min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi))
-        cos_bore = math.cos(_BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad)
-        zone_m = e.side.radar_range_m * _RANGE_MARGIN
-        hit_m = _HIT_RANGE_FRACTION * mission.ours.missile_range_m
 
-        def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray
-                  ) -> tuple[BoolArray, BoolArray]:
+        def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray,
+                  flags: BoolArray | None = None) -> tuple[BoolArray, BoolArray]:
             """(in the enemy's zone, a hit) at relative positions flying headings ``cos_p,
             sin_p``. Sector tests without arctan2: off-nose < half <=> x > D cos(half);
-            off-boresight <= limit <=> LOS . heading >= D cos(limit), LOS = -(x, y)."""
+            off-boresight <= limit <=> LOS . heading >= D cos(limit), LOS = -(x, y).
+            ``flags`` (2, ...): written there, hit first, then zone."""
             dist = np.hypot(x, y)
             outside = x <= dist * cos_half
-            zone = (dist < zone_m) & ~outside
-            hit = (dist <= hit_m) & outside
+            if flags is None:
+                flags = np.empty((2, *dist.shape), dtype=bool)
+            zone, hit = flags[1], flags[0]
+            np.less(dist, zone_m, out=zone)
+            zone &= ~outside
+            np.less_equal(dist, hit_m, out=hit)
+            hit &= outside
             hit &= -(x * cos_p + y * sin_p) >= dist * cos_bore
             return zone, hit
 
@@ -1253,61 +1278,63 @@ class Planner:
         # While turning (t < tau) a sample depends on the option only through its rate row
         # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
         n_k = _PREDICT_T.size
-        zone_row, hit_row = judge(table[:, :, 0] + rel_x, table[:, :, 1] + rel_y,
-                                  table[:, :, 2], table[:, :, 3])
+        flags = np.empty((2, *table.shape[:2], n_k), dtype=bool)  # (hit, zone), (s, R, K)
+        judge(table[:, :, 0] + rel_x, table[:, :, 1] + rel_y, table[:, :, 2], table[:, :, 3],
+              flags)
         # The first hit and zone sample of each option while it turns (k < ceil(tau)): its
         # row's first, if that comes before the turn ends (n_k: none).
         k_turn = np.minimum(np.ceil(tau), float(n_k))  # (s, J): first sample past the turn
-        firsts = []
-        for flags in (hit_row, zone_row):
-            row_first = np.where(flags.any(-1), flags.argmax(-1), n_k)[uav_rows, rate_row]
-            firsts.append(np.where(row_first < k_turn, row_first, n_k).ravel())
-        first_hit, first_zone = firsts
+        row_first = np.where(flags.any(-1), flags.argmax(-1), n_k)[:, uav_rows, rate_row]
+        firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
+        first_hit, first_zone = firsts[0], firsts[1]
 
         # After the turn the path is a straight line in the target frame, p(t) = c0 + u t.
         # What decides an option there: its first hit, and any zone sample before it. So
         # only a line through (a margin of) the hit radius has samples that matter, from
         # where it enters the zone's radius to where it leaves the hit radius (a sample of
         # margin either side); those few are judged, exactly as the full grid would be.
-        cos_o, sin_o = cos_h[None, :], sin_h[None, :]
-        ux, uy = af.v_max_mps * cos_o - target_v_mps, af.v_max_mps * sin_o
-        c0x = end[:, :, 0, 0] + rel_xy[:, 0, None] - af.v_max_mps * cos_o * tau
-        c0y = end[:, :, 1, 0] + rel_xy[:, 1, None] - af.v_max_mps * sin_o * tau
+        ux, uy = v_max * cos_h - target_v_mps, v_max * sin_h
+        c0x = end_x + rel_xy[:, 0, None] - v_max * cos_h * tau
+        c0y = end_y + rel_xy[:, 1, None] - v_max * sin_h * tau
         qa = ux * ux + uy * uy
         qb = c0x * ux + c0y * uy
         qc = c0x * c0x + c0y * c0y
         zone_r, hit_r = zone_m * 1.001 + 10.0, hit_m * 1.001 + 10.0
-        disc_zone = qb * qb - qa * (qc - zone_r * zone_r)
-        disc_hit = qb * qb - qa * (qc - hit_r * hit_r)  # <= disc_zone
+        qb2 = qb * qb
+        disc_zone = qb2 - qa * (qc - zone_r * zone_r)
+        disc_hit = qb2 - qa * (qc - hit_r * hit_r)  # <= disc_zone
         k_lo = np.maximum(k_turn, np.floor((-qb - np.sqrt(np.maximum(disc_zone, 0.0))) / qa)
                           - 1.0)
         k_hi = np.minimum(float(n_k - 1),
                           np.ceil((-qb + np.sqrt(np.maximum(disc_hit, 0.0))) / qa) + 1.0)
         count = np.where(disc_hit >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0),
                          0.0).astype(np.intp)
-        n_post = int(count.sum())
+        per = count.ravel()
+        n_post = int(per.sum())
         if n_post:
             # Flat indices: option o = (UAV, option) and sample k of each judged sample.
-            per = count.ravel()
             o = np.repeat(np.arange(per.size), per)
             k = np.repeat(k_lo.ravel().astype(np.intp) - (np.cumsum(per) - per), per)
             k += np.arange(n_post)
             n_opt = count.shape[1]
             us = o // n_opt
-            cos_p, sin_p = np.take(cos_h, o - us * n_opt), np.take(sin_h, o - us * n_opt)
-            straight_p = af.v_max_mps * np.maximum(np.take(_PREDICT_T, k) - np.take(tau, o),
-                                                   0.0)
+            j_p = o - us * n_opt
+            cos_p, sin_p = np.take(cos_h, j_p), np.take(sin_h, j_p)
+            straight_p = v_max * np.maximum(np.take(_PREDICT_T, k) - np.take(tau, o), 0.0)
             zone_p, hit_p = judge(
-                np.take(end[:, :, 0, 0], o) + straight_p * cos_p + np.take(rel_x, us * n_k + k),
-                np.take(end[:, :, 1, 0], o) + straight_p * sin_p + np.take(rel_xy[:, 1], us),
+                np.take(end_x, o) + straight_p * cos_p + np.take(rel_x, us * n_k + k),
+                np.take(end_y, o) + straight_p * sin_p + np.take(rel_xy[:, 1], us),
                 cos_p, sin_p)
             # The first hit and zone sample of each option after the turn: the first of its
             # judged samples (in option, then sample order) that is one; those of the turn
             # came earlier.
-            for flags, first_of in ((hit_p, first_hit), (zone_p, first_zone)):
-                fo, fk = o[flags], k[flags]
-                lead = np.ones(fo.size, dtype=bool)
-                lead[1:] = fo[1:] != fo[:-1]
+            for flag, first_of in ((hit_p, first_hit), (zone_p, first_zone)):
+                fo, fk = o[flag], k[flag]
+                if fo.size == 0:
+                    continue
+                lead = np.empty(fo.size, dtype=bool)
+                lead[0] = True
+                np.not_equal(fo[1:], fo[:-1], out=lead[1:])
                 fo, fk = fo[lead], fk[lead]
                 first_of[fo] = np.minimum(first_of[fo], fk)
 
@@ -1322,11 +1349,13 @@ class Planner:
             return out
         kk = first[rr, jj]
         # The hit point and heading there, as the prediction's formula gives them.
-        row, past = rate_row[rr, jj], tau[rr, jj] <= _PREDICT_T[kk]
-        straight_h = af.v_max_mps * np.maximum(_PREDICT_T[kk] - tau[rr, jj], 0.0)
-        hx = (np.where(past, end[rr, jj, 0, 0], table[rr, row, 0, kk])
+        row, t_hit = rate_row[rr, jj], _PREDICT_T[kk]
+        tau_h = tau[rr, jj]
+        past = tau_h <= t_hit
+        straight_h = v_max * np.maximum(t_hit - tau_h, 0.0)
+        hx = (np.where(past, end_x[rr, jj], table[rr, row, 0, kk])
               + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
-        hy = (np.where(past, end[rr, jj, 1, 0], table[rr, row, 1, kk])
+        hy = (np.where(past, end_y[rr, jj], table[rr, row, 1, kk])
               + straight_h * sin_h[jj] + rel_y[rr, 0, 0])
         hpsi = np.arctan2(np.where(past, sin_h[jj], table[rr, row, 3, kk]),
                           np.where(past, cos_h[jj], table[rr, row, 2, kk]))

@@ -23,6 +23,7 @@ from .frames import (
     wrap_2pi,
     wrap_pi,
     wrap_pi_float,
+    wrap_pi_inplace,
     yaw_to_theta,
 )
 from .indices import (
@@ -109,5 +110,6 @@ __all__ = [
     "wrap_2pi",
     "wrap_pi",
     "wrap_pi_float",
+    "wrap_pi_inplace",
     "yaw_to_theta",
 ]

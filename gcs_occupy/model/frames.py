@@ -37,6 +37,16 @@ def wrap_pi(angle_rad: ArrayLike) -> FloatArray:
     return wrap_2pi(as_float(angle_rad) + np.pi) - np.pi
 
 
+def wrap_pi_inplace(angle_rad: FloatArray) -> FloatArray:
+    """:func:`wrap_pi` of a fresh float64 array (n-d), written into it and returned: the
+    same values without the temporaries (for small arrays in a hot loop)."""
+    angle_rad += np.pi
+    np.mod(angle_rad, TWO_PI, out=angle_rad)
+    np.copyto(angle_rad, 0.0, where=angle_rad >= TWO_PI)
+    angle_rad -= np.pi
+    return angle_rad
+
+
 def wrap_pi_float(angle_rad: float) -> float:
     """:func:`wrap_pi` of one Python float, the same value bit for bit (Python's ``%`` is
     numpy's mod for floats) without numpy's per-call cost."""
