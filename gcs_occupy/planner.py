@@ -1222,36 +1222,6 @@ class Planner:
         w = np.where(neg, -rate, rate)  # signed turn rate (turn >= 0: +rate)
         tau = np.abs(turn) / rate
         p0 = psi0[:, None, None]
-        # The arc, psi(t) = psi0 + w min(t, tau). While turning (t < tau) it depends on the
-        # option only through its signed rate, one of the R = 2 len(_TURN_FRACTION) rows of
-        # a table per UAV, so the sines and cosines (most of the cost) are taken over (s, R,
-        # K) and once per option at the end of its turn instead of over (s, J, K): the same
-        # numbers. Planes: the arc's x and y offsets, then cos and sin of the heading.
-        # Only the rows some option turns at: every option of one relative heading turns
-        # the same way at each of the rates, so the rows are all six, or the three of one
-        # sign (usually both signs occur: a head-on UAV has options either way round).
-        any_neg = bool(neg.any())
-        if any_neg and not neg.all():
-            rate_row = _OPT_RATE_ROW + neg  # (s, J): w = -rate where turn < 0
-            w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
-                      * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)  # (s, R, 1)
-        else:  # one sign: rows of the fractions alone, (s, 3, 1), the same products
-            rate_row = np.broadcast_to(_OPT_FRACTION_ROW, neg.shape)
-            w_rate = _TURN_FRACTION[None, :, None] * u_max[:, None, None]
-            if any_neg:
-                w_rate = w_rate * -1.0
-        sin0, cos0 = np.sin(p0), np.cos(p0)
-        table = _arc_planes(p0 + w_rate * t, sin0, cos0,
-                            v_mps[:, None, None] / w_rate)  # (s, R, 4, K)
-        # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
-        # operations); after it the option flies its heading (cos_h, sin_h).
-        psi_end = p0[..., 0] + w * tau
-        radius_end = v_mps[:, None] / w
-        end_x = radius_end * (np.sin(psi_end) - sin0[..., 0])  # (s, J)
-        end_y = radius_end * (cos0[..., 0] - np.cos(psi_end))
-        uav_rows = np.arange(s)[:, None]
-        rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
-        rel_y = rel_xy[:, 1, None, None]
 
         def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray,
                   flags: BoolArray | None = None) -> tuple[BoolArray, BoolArray]:
@@ -1275,15 +1245,50 @@ class Planner:
             return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps,
                                      *self._judge_on_path(judge, path, sel, rel_xy, psi0,
                                                           v_mps, w, tau, cos_h, sin_h))
+
+        # The arc, psi(t) = psi0 + w min(t, tau). While turning (t < tau) it depends on the
+        # option only through its signed rate, one of the R = 2 len(_TURN_FRACTION) rows of
+        # a table per UAV, so the sines and cosines (most of the cost) are taken over (s, R,
+        # K) and once per option at the end of its turn instead of over (s, J, K): the same
+        # numbers. Planes: the arc's x and y offsets, then cos and sin of the heading.
+        # Only the rows some option turns at: every option of one relative heading turns
+        # the same way at each of the rates, so the rows are all six, or the three of one
+        # sign (usually both signs occur: a head-on UAV has options either way round).
+        any_neg = bool(neg.any())
+        if any_neg and not neg.all():
+            rate_row = _OPT_RATE_ROW + neg  # (s, J): w = -rate where turn < 0
+            w_rate = (_TURN_FRACTION[None, :, None] * u_max[:, None, None]
+                      * _RATE_SIGN[None, None, :]).reshape(s, -1, 1)  # (s, R, 1)
+        else:  # one sign: rows of the fractions alone, (s, 3, 1), the same products
+            rate_row = np.broadcast_to(_OPT_FRACTION_ROW, neg.shape)
+            w_rate = _TURN_FRACTION[None, :, None] * u_max[:, None, None]
+            if any_neg:
+                w_rate = w_rate * -1.0
+        n_k = _PREDICT_T.size
+        k_turn = np.minimum(np.ceil(tau), float(n_k))  # (s, J): first sample past the turn
+        # The table is read at turning samples only (k < k_turn of an option on its row):
+        # it stops at the last of them (K_turn <= K; the same numbers up to there).
+        k_table = max(int(k_turn.max()), 1)
+        sin0, cos0 = np.sin(p0), np.cos(p0)
+        table = _arc_planes(p0 + w_rate * t[..., :k_table], sin0, cos0,
+                            v_mps[:, None, None] / w_rate)  # (s, R, 4, K_turn)
+        # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
+        # operations); after it the option flies its heading (cos_h, sin_h).
+        psi_end = p0[..., 0] + w * tau
+        radius_end = v_mps[:, None] / w
+        end_x = radius_end * (np.sin(psi_end) - sin0[..., 0])  # (s, J)
+        end_y = radius_end * (cos0[..., 0] - np.cos(psi_end))
+        uav_rows = np.arange(s)[:, None]
+        rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
+        rel_y = rel_xy[:, 1, None, None]
+
         # While turning (t < tau) a sample depends on the option only through its rate row
         # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
-        n_k = _PREDICT_T.size
-        flags = np.empty((2, *table.shape[:2], n_k), dtype=bool)  # (hit, zone), (s, R, K)
-        judge(table[:, :, 0] + rel_x, table[:, :, 1] + rel_y, table[:, :, 2], table[:, :, 3],
-              flags)
+        flags = np.empty((2, *table.shape[:2], k_table), dtype=bool)  # (hit, zone)
+        judge(table[:, :, 0] + rel_x[..., :k_table], table[:, :, 1] + rel_y, table[:, :, 2],
+              table[:, :, 3], flags)
         # The first hit and zone sample of each option while it turns (k < ceil(tau)): its
         # row's first, if that comes before the turn ends (n_k: none).
-        k_turn = np.minimum(np.ceil(tau), float(n_k))  # (s, J): first sample past the turn
         row_first = np.where(flags.any(-1), flags.argmax(-1), n_k)[:, uav_rows, rate_row]
         firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
         first_hit, first_zone = firsts[0], firsts[1]
@@ -1353,12 +1358,15 @@ class Planner:
         tau_h = tau[rr, jj]
         past = tau_h <= t_hit
         straight_h = v_max * np.maximum(t_hit - tau_h, 0.0)
-        hx = (np.where(past, end_x[rr, jj], table[rr, row, 0, kk])
+        # The table's planes at the hit (a hit past the turn reads a sample it has not,
+        # clipped: np.where takes the straight run-in's value there).
+        turning = table[rr, row, :, np.minimum(kk, k_table - 1)]  # (m, 4)
+        hx = (np.where(past, end_x[rr, jj], turning[:, 0])
               + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
-        hy = (np.where(past, end_y[rr, jj], table[rr, row, 1, kk])
+        hy = (np.where(past, end_y[rr, jj], turning[:, 1])
               + straight_h * sin_h[jj] + rel_y[rr, 0, 0])
-        hpsi = np.arctan2(np.where(past, sin_h[jj], table[rr, row, 3, kk]),
-                          np.where(past, cos_h[jj], table[rr, row, 2, kk]))
+        hpsi = np.arctan2(np.where(past, sin_h[jj], turning[:, 3]),
+                          np.where(past, cos_h[jj], turning[:, 2]))
 
         return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps, has_hit, rr,
                                  jj, kk, hx, hy, hpsi)
