@@ -35,6 +35,7 @@ import numpy as np
 from gcs_occupy.mission import DEFAULT_TARGET_RATE_HZ, Mission
 from gcs_occupy.model import theta_to_yaw
 from gcs_occupy.model.frames import PlanningFrame
+from gcs_occupy.model.scalar_frame import scalar_planning_frame
 
 from .physics import FleetState
 from .scene import Scene
@@ -136,6 +137,8 @@ class Streams:
         """Streams due now, each with the indices of the vehicles due; advances the schedule."""
         if now_s + 1e-9 < self.earliest_s:
             return []
+        if self.next_due_s.shape[1] < SCALAR_MAX_VEHICLES:
+            return self._due_rows(now_s, send_mask)
         due = (self.next_due_s <= now_s + 1e-9) & send_mask[None, :]
         if not due.any():
             self.earliest_s = float(np.min(np.where(send_mask[None, :], self.next_due_s, np.inf)))
@@ -149,6 +152,52 @@ class Streams:
             out.append((STREAMS[k], idx))
         self.earliest_s = float(np.min(np.where(send_mask[None, :], self.next_due_s, np.inf)))
         return out
+
+    def _due_rows(self, now_s: float, send_mask: np.ndarray) -> list[tuple[str, np.ndarray]]:
+        """:meth:`due` for a small fleet: the same schedule in Python floats (numpy's cost
+        per call is most of it for a few vehicles), the same float operations."""
+        lim = now_s + 1e-9
+        send = send_mask.tolist()
+        due_s, interval_s = self.next_due_s.tolist(), self.interval_s.tolist()
+        out: list[tuple[str, np.ndarray]] = []
+        earliest = math.inf
+        for k, (row, step) in enumerate(zip(due_s, interval_s, strict=True)):
+            idx = [i for i, (t, on) in enumerate(zip(row, send, strict=True))
+                   if on and t <= lim]
+            for i in idx:
+                nxt = row[i] + step[i]
+                # After a stall, restart from now rather than bursting to catch up.
+                row[i] = now_s + step[i] if nxt < now_s else nxt
+                self.next_due_s[k, i] = row[i]
+            if idx:
+                out.append((STREAMS[k], np.array(idx, dtype=np.intp)))
+            for t, on in zip(row, send, strict=True):
+                if on and t < earliest:
+                    earliest = t
+        self.earliest_s = earliest
+        return out
+
+
+SCALAR_MAX_VEHICLES = 8
+"""Fleets smaller than this schedule their streams and build their telemetry in plain
+Python floats, one vehicle at a time (numpy's cost per call dominates a few vehicles); the
+same values (tests/test_sim_regression.py); from this size on, numpy over the fleet."""
+
+
+_DEGREES = 180.0 / math.pi
+"""numpy's degrees factor (np.degrees multiplies by it; math.degrees divides by pi/180)."""
+_TWO_PI = 2.0 * math.pi
+
+
+def _yaw(theta_rad: float) -> float:
+    """``theta_to_yaw`` of one float, bit for bit (Python's float ``%`` is numpy's mod)."""
+    yaw = (math.pi / 2.0 - theta_rad) % _TWO_PI
+    return 0.0 if yaw >= _TWO_PI else yaw
+
+
+def _clip(value: int, lo: int, hi: int) -> int:
+    """:func:`_clip_int` of one rounded value."""
+    return lo if value < lo else hi if value > hi else value
 
 
 def _clip_int(values: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -205,6 +254,8 @@ class Builders:
         self._geo_t = -1.0
         self._geo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._adsb_seq = np.full(world.state.n, -1)  # the last report each vehicle forwarded
+        o = world.mission.origin
+        self._scalar_frame = scalar_planning_frame(o.lat_deg, o.lon_deg, o.alt_m)
 
     def geodetic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lat_deg, lon_deg, alt_amsl_m of every vehicle, cached per physics step."""
@@ -212,11 +263,27 @@ class Builders:
         if self._geo is None or self._geo_t != w.t_s or self._geo[0].shape[0] != w.state.n:
             s = w.state
             x, y = w.scene.reported_xy()
-            lat, lon, alt = w.geodetic(np.atleast_1d(x), np.atleast_1d(y),
-                                       np.atleast_1d(s.alt_m))
-            self._geo = (lat, lon, alt)
+            geo = self._geodetic_rows(x, y, s.alt_m) if s.n < SCALAR_MAX_VEHICLES else None
+            self._geo = geo if geo is not None else w.geodetic(
+                np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(s.alt_m))
             self._geo_t = w.t_s
         return self._geo
+
+    def _geodetic_rows(self, x_m: np.ndarray, y_m: np.ndarray, alt_m: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`geodetic` one vehicle at a time (ScalarFrame: the planning frame's
+        formulas in floats, a few vehicles several times faster); None where it hands over
+        to the vectorised frame."""
+        frame = self._scalar_frame
+        lat, lon = [], []
+        for x, y in zip(np.atleast_1d(x_m).tolist(), np.atleast_1d(y_m).tolist(),
+                        strict=True):
+            point = frame.latlon(x, y)
+            if point is None:
+                return None
+            lat.append(point[0])
+            lon.append(point[1])
+        return np.array(lat), np.array(lon), frame.alt0 + np.atleast_1d(alt_m)
 
     def build(self, name: str, idx: np.ndarray, out: list[Item]) -> None:
         method = PER_VEHICLE_FIELDS.get(name)
@@ -268,6 +335,8 @@ class Builders:
         w = self.world
         s = w.state
         lat, lon, alt = self.geodetic()
+        if idx.size < SCALAR_MAX_VEHICLES and self._gpi_rows(idx, lat, lon, alt, out):
+            return
         th, v = s.theta_rad[idx], s.v_mps[idx]
         gv = w.scene.ground_velocity()
         v_n, v_e = (v * np.sin(th), v * np.cos(th)) if gv is None else (gv[1][idx], gv[0][idx])
@@ -283,6 +352,66 @@ class Builders:
             "vz": _clip_int(np.round(-100.0 * s.climb_mps[idx]), -INT16_MAX, INT16_MAX),
             "hdg": _clip_int(np.round(np.degrees(theta_to_yaw(th)) * 100.0) % 36000, 0, 35999),
         }, out)
+
+    # -- the same for a few vehicles, in Python floats (SCALAR_MAX_VEHICLES) -----------
+
+    def _gpi_rows(self, idx: np.ndarray, lat: np.ndarray, lon: np.ndarray, alt: np.ndarray,
+                  out: list[Item]) -> bool:
+        """:meth:`b_global_position_int` vehicle by vehicle, as one message each (the same
+        operations on floats: numpy's and Python's rounding, mod and sin/cos agree bit for
+        bit); False (nothing emitted) for a value that is not finite, left to numpy."""
+        w = self.world
+        s = w.state
+        gv = w.scene.ground_velocity()
+        boot_ms = w.boot_ms
+        th_all, v_all, climb = s.theta_rad.tolist(), s.v_mps.tolist(), s.climb_mps.tolist()
+        alt_m, home = s.alt_m.tolist(), w.home_alt_m.tolist()
+        lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
+        gv_e, gv_n = (None, None) if gv is None else (gv[0].tolist(), gv[1].tolist())
+        rows: list[Outbound] = []
+        try:
+            for i in idx.tolist():
+                th, v = th_all[i], v_all[i]
+                if gv_e is None or gv_n is None:
+                    v_n, v_e = v * math.sin(th), v * math.cos(th)
+                else:
+                    v_n, v_e = gv_n[i], gv_e[i]
+                rows.append((i, "GLOBAL_POSITION_INT", {
+                    "time_boot_ms": boot_ms,
+                    "lat": _clip(round(lat_l[i] * 1e7), -900000000, 900000000),
+                    "lon": _clip(round(lon_l[i] * 1e7), -1800000000, 1800000000),
+                    "alt": _clip(round(alt_l[i] * 1000.0), -(2**31), 2**31 - 1),
+                    "relative_alt": _clip(round((alt_m[i] - home[i]) * 1000.0), -(2**31),
+                                          2**31 - 1),
+                    "vx": _clip(round(100.0 * v_n), -INT16_MAX, INT16_MAX),
+                    "vy": _clip(round(100.0 * v_e), -INT16_MAX, INT16_MAX),
+                    "vz": _clip(round(-100.0 * climb[i]), -INT16_MAX, INT16_MAX),
+                    "hdg": _clip(round(_yaw(th) * _DEGREES * 100.0) % 36000, 0, 35999),
+                }))
+        except (ValueError, OverflowError):  # NaN or inf: numpy clips them its own way
+            return False
+        out.extend(rows)
+        return True
+
+    def _lpn_rows(self, idx: np.ndarray, out: list[Item]) -> None:
+        """:meth:`b_local_position_ned` vehicle by vehicle, as one message each."""
+        scene = self.world.scene
+        s = scene.state
+        east, north = (a.tolist() for a in scene.reported_xy())
+        th_all, v_all = s.theta_rad.tolist(), s.v_mps.tolist()
+        alt_m, climb = s.alt_m.tolist(), s.climb_mps.tolist()
+        gv = scene.ground_velocity()
+        gv_e, gv_n = (None, None) if gv is None else (gv[0].tolist(), gv[1].tolist())
+        boot_ms = self.world.boot_ms
+        for i in idx.tolist():
+            if gv_e is None or gv_n is None:
+                th, v = th_all[i], v_all[i]
+                vx, vy = v * math.sin(th), v * math.cos(th)
+            else:
+                vx, vy = gv_n[i], gv_e[i]
+            out.append((i, "LOCAL_POSITION_NED", {
+                "time_boot_ms": boot_ms, "x": north[i], "y": east[i], "z": -alt_m[i],
+                "vx": vx, "vy": vy, "vz": -climb[i]}))
 
     def b_gps_raw_int(self, idx: np.ndarray, out: list[Item]) -> None:
         w = self.world
@@ -308,6 +437,9 @@ class Builders:
     def b_local_position_ned(self, idx: np.ndarray, out: list[Item]) -> None:
         scene = self.world.scene
         s = scene.state
+        if idx.size < SCALAR_MAX_VEHICLES:
+            self._lpn_rows(idx, out)
+            return
         th, v = s.theta_rad[idx], s.v_mps[idx]
         east, north = scene.reported_xy()
         gv = scene.ground_velocity()

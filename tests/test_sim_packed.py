@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sim_link import telemetry
 from sim_link.testing import mission_variant
 from sim_link.transport import (
     MAX_DATAGRAM,
@@ -31,6 +32,9 @@ from sim_link.transport import (
     message_class,
 )
 from sim_link.world import World
+
+SCALAR_BUILT = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
+"""Built vehicle by vehicle in a small fleet (telemetry.SCALAR_MAX_VEHICLES)."""
 
 
 def _world(flavour: str, gps_fault: bool) -> World:
@@ -58,6 +62,13 @@ def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> No
         w.step()
         for item in w.drain_items():
             if not isinstance(item, Batch):
+                # a small fleet's positions, one message each (SCALAR_MAX_VEHICLES)
+                i, name, fields = item
+                if name in SCALAR_BUILT:
+                    seen.add(name)
+                    seq = encoders[i].mav.seq
+                    assert encoders[i].encode(name, fields) == _pymavlink_frame(
+                        name, dict(fields), w.sysids[i], seq)
                 continue
             seqs = [encoders[i].mav.seq for i in item.vehicles]
             frames = encode_batch(item, encoders)
@@ -208,3 +219,49 @@ def test_values_the_struct_refuses_are_left_to_the_record() -> None:
     assert packer.pack_rows(2, {"time_boot_ms": 7, "roll": [1.0, 2.0]}) == [
         r[:int(n)].tobytes() for r, n in zip(*packer.pack(2, {"time_boot_ms": 7,
                                                               "roll": [1.0, 2.0]}), strict=True)]
+
+
+def _said(w: World, steps: int, script: dict[int, Any]) -> list[tuple[int, str, dict[str, Any]]]:
+    said = []
+    for k in range(steps):
+        if k in script:
+            script[k](w)
+        w.step()
+        said += [(i, name, dict(fields)) for i, name, fields in w.drain()]
+    return said
+
+
+@pytest.mark.parametrize("realism", [{}, {"wind_speed_mps": 12.0, "wind_from_deg": 250.0}])
+def test_a_small_fleet_says_what_the_vectorised_builders_say(
+        realism: dict[str, Any], monkeypatch: pytest.MonkeyPatch) -> None:
+    """A small fleet's schedule and position messages in Python floats are the numpy
+    builders' exactly: the same messages in the same order, every field equal (ints and
+    floats alike), through take-off, turns, a GPS fault (reported position off the truth),
+    a changed stream interval and wind (ground velocity)."""
+    def script() -> dict[int, Any]:
+        def gps(w: World) -> None:
+            w.scene.gps_bad[2] = True
+            w.scene.gps_error_xy_m = np.array([[0.0, 0.0], [0.0, 0.0], [31.5, -12.25]])
+
+        def interval(w: World) -> None:
+            w.streams.set_interval(1, "GLOBAL_POSITION_INT", 0.07, w.t_s)
+        return {100: interval, 200: gps}
+
+    def world() -> World:
+        return World(mission_variant(sim={"seed": 5, **realism}), seed=5,
+                     wall_epoch_s=1_700_000_000.0)
+
+    small = world()
+    assert small.n < telemetry.SCALAR_MAX_VEHICLES
+    got = _said(small, 600, script())
+    monkeypatch.setattr(telemetry, "SCALAR_MAX_VEHICLES", 0)  # numpy for every fleet
+    want = _said(world(), 600, script())
+    assert {name for _, name, _ in got} >= set(SCALAR_BUILT)
+    assert len(got) == len(want)
+    for a, b in zip(got, want, strict=True):
+        assert a[:2] == b[:2]
+        assert a[2].keys() == b[2].keys(), a[1]
+        for key in a[2]:
+            x, y = a[2][key], b[2][key]
+            assert x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), (
+                a[1], key, x, y)
