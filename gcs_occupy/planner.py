@@ -45,10 +45,14 @@ geometry, and the planner does it in three steps:
   the UAV takes the one whose hit point has the highest ``F = eta1 W - eta3 X`` (the exposure
   term ``eta3 X`` prefers hit points away from the enemy's envelope; the defence term is left
   out because it is the same for every option of one UAV), with a small preference for the
-  option it flew last cycle. That hit point is the UAV's *placeholder point* (1.5-3 km beside
-  the target's track, moving with the target); ``CycleScores.best_xy`` (the unconstrained best
-  candidate, usually right behind the target and unreachable for a slower UAV) is reported
-  beside it. The leader committing to a run-in moves the phase from TRACK to OCCUPY.
+  option it flew last cycle. A UAV keeps the run-in it flies while it is clear with the margins
+  removed (the sector and radar range themselves, 0.95 D_M, 0.95 of the off-boresight limit):
+  it commits with the margins and drops only without them, so noise on the margin's edge
+  does not flip it between its run-in and the lane every few cycles. That hit point is the
+  UAV's *placeholder point* (1.5-3 km beside the target's track, moving with the target);
+  ``CycleScores.best_xy`` (the unconstrained best candidate, usually right behind the target
+  and unreachable for a slower UAV) is reported beside it. The leader committing to a run-in
+  moves the phase from TRACK to OCCUPY.
 * **ATTACK** - once any UAV is within D_M (from FORM_UP, TRACK or OCCUPY: a pursuing target
   can bring itself into range before the leader's run-in is clear): release when
   ``D <= D_M`` and ``P >= P_release`` (spec 4), and also only from outside the enemy's
@@ -281,6 +285,12 @@ _SECTOR_MARGIN = 1.1
 _RANGE_MARGIN = 1.05
 _HIT_RANGE_FRACTION = 0.9
 _BORESIGHT_MARGIN = 0.9
+#: The same margins for keeping a run-in already flown (a Schmitt trigger): a UAV commits to
+#: a run-in only with the margins above, and drops it only when it fails these, the sector
+#: and radar range themselves. Without the gap a run-in on the margin's edge is taken and
+#: dropped every few cycles (tracking noise moves the edge), and the UAV dithers between
+#: its run-in and the lane.
+_KEEP_MARGINS = (1.0, 1.0, 0.95, 0.95)  # sector, range, hit range, boresight
 #: Preference (in F units per radian) for the run-in flown last cycle: stops dithering.
 _HYSTERESIS_PER_RAD = 0.05
 #: Preference (F units per second) for earlier hit points.
@@ -701,6 +711,13 @@ class Planner:
         if self._phase not in (Phase.FORM_UP, Phase.TRACK, Phase.OCCUPY, Phase.ATTACK):
             need[:] = False
         run = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, need, path)
+        lost = need & np.isfinite(prev) & (run.ok == 0.0)
+        if lost.any():  # a run-in flown last cycle is kept while it clears the keep margins
+            kept = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, lost,
+                                path, _KEEP_MARGINS)
+            take = kept.ok > 0.0
+            for name in ("ok", "heading", "fraction", "hit_xy", "hit_P"):
+                getattr(run, name)[take] = getattr(kept, name)[take]
 
         if self._phase is Phase.FORM_UP:
             self._maybe_end_form_up(live, leader, t_s, events)
@@ -1158,7 +1175,10 @@ class Planner:
 
     def _run_in(self, rel_xy: FloatArray, psi0: FloatArray, v_mps: FloatArray,
                 target_v_mps: float, side: float, prev: FloatArray, sc: CycleScores,
-                need: FloatArray, path: _Path | _PathOf | None = None) -> _RunIn:
+                need: FloatArray, path: _Path | _PathOf | None = None,
+                margins: tuple[float, float, float, float] = (
+                    _SECTOR_MARGIN, _RANGE_MARGIN, _HIT_RANGE_FRACTION, _BORESIGHT_MARGIN),
+                ) -> _RunIn:
         """Predict the fan of turn-and-run-in options and pick the best clear one per UAV.
 
         rel_xy (n, 2) target frame, psi0 (n,) headings relative to the target's, ``need`` (n,)
@@ -1220,10 +1240,11 @@ class Planner:
         uav_rows = np.arange(s)[:, None]
         rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
         rel_y = rel_xy[:, 1, None, None]
-        cos_half = math.cos(min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi))
-        cos_bore = math.cos(_BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad)
-        zone_m = e.side.radar_range_m * _RANGE_MARGIN
-        hit_m = _HIT_RANGE_FRACTION * mission.ours.missile_range_m
+        sector_k, range_k, hit_k, bore_k = margins
+        cos_half = math.cos(min(e.radar_width_rad / 2.0 * sector_k, math.pi))
+        cos_bore = math.cos(bore_k * mission.ours.missile_off_boresight_rad)
+        zone_m = e.side.radar_range_m * range_k
+        hit_m = hit_k * mission.ours.missile_range_m
 
         def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray
                   ) -> tuple[BoolArray, BoolArray]:

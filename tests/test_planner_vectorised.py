@@ -288,34 +288,37 @@ class _Checked(Planner):
 # target as the scene reports them, with the planner as it was before its speed-up, which the
 # optimised planner reproduces exactly; and when the planner generalised, issue 10 item 5:
 # the lane, the longer run-in horizon, the release rule; and when the deconfliction predicted
-# each UAV's turn instead of a straight line): phase events, releases (t, sysid,
+# each UAV's turn instead of a straight line; and when a run-in flown is kept with the keep
+# margins, a Schmitt trigger against dithering): phase events, releases (t, sysid,
 # range, P), the number of deconflict events, and fsum over every cycle's setpoints of course,
 # speed and lead x + y.
 FROZEN: dict[int, dict[str, Any]] = {
     3: dict(
-        cycles=968, deconflict=2,
-        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+        cycles=952, deconflict=2,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'),
+                (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
                 (0.1, 'attack side left of the track'),
                 (30.1, 'phase FORM_UP->TRACK (form-up timeout)'),
                 (44.2, 'phase TRACK->OCCUPY (leader 2 run-in clear)'),
-                (91.80000000000001, 'phase OCCUPY->ATTACK (in missile range)'),
-                (91.80000000000001, 'release 2 on 14729217 at 2967 m P=0.91'),
-                (91.9, 'phase ATTACK->EGRESS (target destroyed)')],
-        releases=[(91.80000000000001, 2, 2966.9444201805504, 0.9148437516747195)],
-        sums=(10288.527463715935, 1250159.074879327, 48786257.83925704),
-        tasks={'slot': 882, 'track': 742, 'occupy': 1130, 'egress': 150}),
+                (90.2, 'phase OCCUPY->ATTACK (in missile range)'),
+                (90.2, 'release 2 on 14729217 at 2969 m P=0.91'),
+                (90.30000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(90.2, 2, 2969.466477588828, 0.9087306299049549)],
+        sums=(10103.508994544458, 1228270.074879327, 48298370.193541035),
+        tasks={'slot': 882, 'track': 698, 'occupy': 1126, 'egress': 150}),
     12: dict(
-        cycles=957, deconflict=14,
-        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'), (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
+        cycles=958, deconflict=13,
+        events=[(0.1, 'phase CONNECT->ARM_TAKEOFF'),
+                (0.1, 'phase ARM_TAKEOFF->FORM_UP'),
                 (0.1, 'attack side right of the track'),
                 (0.1, 'phase FORM_UP->TRACK (formed up)'),
                 (45.1, 'phase TRACK->OCCUPY (leader 1 run-in clear)'),
-                (90.7, 'phase OCCUPY->ATTACK (in missile range)'),
-                (90.7, 'release 1 on 14729217 at 2971 m P=0.90'),
-                (90.80000000000001, 'phase ATTACK->EGRESS (target destroyed)')],
-        releases=[(90.7, 1, 2970.7248327571347, 0.9036823533016926)],
-        sums=(27272.731486201963, 4975224.014280715, 139614845.1200629),
-        tasks={'track': 2476, 'slot': 4950, 'occupy': 3458, 'egress': 600}),
+                (90.80000000000001, 'phase OCCUPY->ATTACK (in missile range)'),
+                (90.80000000000001, 'release 1 on 14729217 at 2975 m P=0.90'),
+                (90.9, 'phase ATTACK->EGRESS (target destroyed)')],
+        releases=[(90.80000000000001, 1, 2974.8991498932714, 0.9041842942045545)],
+        sums=(27286.469673180436, 4976290.086011178, 140103275.6089451),
+        tasks={'track': 2380, 'slot': 4950, 'occupy': 3566, 'egress': 600}),
 }
 
 

@@ -9,6 +9,7 @@ in-process and over MAVLink, destroying the target with no loss.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -29,6 +30,7 @@ from gcs_occupy.mission import (
     with_realism,
 )
 from gcs_occupy.model import GRAVITY_MPS2, geodetic_to_planning
+from gcs_occupy.planner import Decision, Planner
 from gcs_occupy.protocol import Outcome
 from gcs_occupy.track_filter import FilterParams, ImmFilter, filter_for
 from gcs_occupy.tracks import TrackTable
@@ -535,6 +537,28 @@ def test_realism_on_the_paper_mission_in_process(realism_path: Path,
     assert_destroyed_safely(r.outcome, r.losses, r.max_exposure_s, mission)
     assert r.releases and r.releases[-1].hit and r.kill_t_s is not None
     assert r.min_separation_m >= mission.planner.safe_distance_m
+
+
+def test_a_run_in_flown_is_kept_through_tracking_noise(realism_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the target's track noisy, a UAV on its run-in keeps it (the keep margins): before,
+    the run-in on the margin's edge was dropped and taken again 6 to 15 times per UAV in
+    this mission, and the UAVs dithered between run-in and lane."""
+    tasks: dict[int, list[str]] = {}
+    plan = Planner.plan
+
+    def spy(self: Planner, *args: Any, **kwargs: Any) -> Decision:
+        decision = plan(self, *args, **kwargs)
+        for sp in decision.setpoints:
+            tasks.setdefault(sp.sysid, []).append(sp.task)
+        return decision
+
+    monkeypatch.setattr(Planner, "plan", spy)
+    result = run_engagement(load_mission(realism_path))
+    assert result.outcome == Outcome.TARGET_DESTROYED
+    for sysid, seq in tasks.items():
+        dropped = sum(a == "occupy" and b == "track" for a, b in itertools.pairwise(seq))
+        assert "occupy" in seq and dropped <= 2, (sysid, dropped)
 
 
 @pytest.mark.slow
