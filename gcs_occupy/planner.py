@@ -45,10 +45,14 @@ geometry, and the planner does it in three steps:
   the UAV takes the one whose hit point has the highest ``F = eta1 W - eta3 X`` (the exposure
   term ``eta3 X`` prefers hit points away from the enemy's envelope; the defence term is left
   out because it is the same for every option of one UAV), with a small preference for the
-  option it flew last cycle. That hit point is the UAV's *placeholder point* (1.5-3 km beside
-  the target's track, moving with the target); ``CycleScores.best_xy`` (the unconstrained best
-  candidate, usually right behind the target and unreachable for a slower UAV) is reported
-  beside it. The leader committing to a run-in moves the phase from TRACK to OCCUPY.
+  option it flew last cycle. A UAV keeps the run-in it flies while it is clear with the margins
+  removed (the sector and radar range themselves, 0.95 D_M, 0.95 of the off-boresight limit):
+  it commits with the margins and drops only without them, so noise on the margin's edge
+  does not flip it between its run-in and the lane every few cycles. That hit point is the
+  UAV's *placeholder point* (1.5-3 km beside the target's track, moving with the target);
+  ``CycleScores.best_xy`` (the unconstrained best candidate, usually right behind the target
+  and unreachable for a slower UAV) is reported beside it. The leader committing to a run-in
+  moves the phase from TRACK to OCCUPY.
 * **ATTACK** - once any UAV is within D_M (from FORM_UP, TRACK or OCCUPY: a pursuing target
   can bring itself into range before the leader's run-in is clear): release when
   ``D <= D_M`` and ``P >= P_release`` (spec 4), and also only from outside the enemy's
@@ -285,6 +289,12 @@ _SECTOR_MARGIN = 1.1
 _RANGE_MARGIN = 1.05
 _HIT_RANGE_FRACTION = 0.9
 _BORESIGHT_MARGIN = 0.9
+#: The same margins for keeping a run-in already flown (a Schmitt trigger): a UAV commits to
+#: a run-in only with the margins above, and drops it only when it fails these, the sector
+#: and radar range themselves. Without the gap a run-in on the margin's edge is taken and
+#: dropped every few cycles (tracking noise moves the edge), and the UAV dithers between
+#: its run-in and the lane.
+_KEEP_MARGINS = (1.0, 1.0, 0.95, 0.95)  # sector, range, hit range, boresight
 #: Preference (in F units per radian) for the run-in flown last cycle: stops dithering.
 _HYSTERESIS_PER_RAD = 0.05
 #: Preference (F units per second) for earlier hit points.
@@ -411,14 +421,17 @@ class Planner:
         self._lane_theta_rad = 0.0  # the heading the TRACK lane runs along
         # max_turn_rate(v, bank_max) = g tan(bank_max) / max(v, 1e-6): its numerator
         self._g_tan = float(GRAVITY_MPS2 * np.tan(mission.airframe.bank_max_rad))
-        # The run-in judge's limits (with the prediction's margins): cos of the sector's
-        # half-width and of the off-boresight limit, the zone's and the hit's ranges.
+        # The run-in judge's limits, to commit (the prediction's margins) and to keep a
+        # run-in (_KEEP_MARGINS): cos of the sector's half-width and of the off-boresight
+        # limit, the zone's and the hit's ranges.
         e = mission.enemy
-        self._judge_limits = (
-            math.cos(min(e.radar_width_rad / 2.0 * _SECTOR_MARGIN, math.pi)),
-            math.cos(_BORESIGHT_MARGIN * mission.ours.missile_off_boresight_rad),
-            e.side.radar_range_m * _RANGE_MARGIN,
-            _HIT_RANGE_FRACTION * mission.ours.missile_range_m)
+        self._judge_limits, self._keep_limits = (
+            (math.cos(min(e.radar_width_rad / 2.0 * sector_k, math.pi)),
+             math.cos(bore_k * mission.ours.missile_off_boresight_rad),
+             e.side.radar_range_m * range_k, hit_k * mission.ours.missile_range_m)
+            for sector_k, range_k, hit_k, bore_k in (
+                (_SECTOR_MARGIN, _RANGE_MARGIN, _HIT_RANGE_FRACTION, _BORESIGHT_MARGIN),
+                _KEEP_MARGINS))
 
     # -- operator hooks ------------------------------------------------------------------
     @property
@@ -714,6 +727,13 @@ class Planner:
         if self._phase not in (Phase.FORM_UP, Phase.TRACK, Phase.OCCUPY, Phase.ATTACK):
             need[:] = False
         run = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, need, path)
+        lost = need & np.isfinite(prev) & (run.ok == 0.0)
+        if lost.any():  # a run-in flown last cycle is kept while it clears the keep margins
+            kept = self._run_in(rel_t, psi0, fleet[:, 3], track.v_mps, side, prev, sc, lost,
+                                path, keep=True)
+            take = kept.ok > 0.0
+            for name in ("ok", "heading", "fraction", "hit_xy", "hit_P"):
+                getattr(run, name)[take] = getattr(kept, name)[take]
 
         if self._phase is Phase.FORM_UP:
             self._maybe_end_form_up(live, leader, t_s, events)
@@ -883,6 +903,48 @@ class Planner:
                     + lane_y * lane_left)
         return on_lane, theta + step, lane_aim
 
+    def _lane_steering_floats(self, tasks: Sequence[str], track: TrackState,
+                              fleet: FloatArray, rows: list[list[float]], rel_t: FloatArray,
+                              side: float, u_max: list[float]
+                              ) -> list[tuple[int, float, list[float]]]:
+        """:meth:`_lane_steering` for a small fleet (``rows``: ``fleet``'s rows as floats,
+        ``u_max`` their turn-rate limits ``g tan(bank_max) / max(v, 1e-6)``): the same
+        operations in the same order on Python floats, numpy's own for the products with
+        the lane's axes and the transcendental functions, so the same numbers bit for bit
+        (the small-fleet guidance test compares the two guidance paths). Returns (row,
+        course, lane point) of each UAV on the lane."""
+        p = self.mission.planner
+        pick = [i for i, t in enumerate(tasks) if t == "track"]
+        if not pick:
+            return []
+        lane_y = side * self._lane_offset_m(track.v_mps)
+        lane_theta = self._lane_theta_rad
+        hc, hs = math.cos(lane_theta), math.sin(lane_theta)
+        lc, ls = -hs, hc
+        # the products with the lane's axes over the whole fleet, as _lane_steering takes
+        # them (one matmul each: a BLAS kernel need not round a row alone the same way)
+        offset = fleet[:, :2] - np.array([track.x_m, track.y_m])
+        along = (offset @ np.array([hc, hs])).tolist()
+        across = (offset @ np.array([lc, ls])).tolist()
+        radar_m = self.mission.enemy.side.radar_range_m * _RANGE_MARGIN
+        dist = np.hypot(rel_t[:, 0], rel_t[:, 1]).tolist()
+        on = [i for i in pick if along[i] > 0.0 and dist[i] > radar_m]
+        if not on:
+            return []
+        cut = np.arctan2([lane_y - across[i] for i in on],
+                         [_LANE_LOOKAHEAD_S * rows[i][3] for i in on]).tolist()
+        out = []
+        lead_s = p.course_lead_s
+        for i, c in zip(on, cut, strict=True):
+            c = min(max(c, -_LANE_CUT_RAD), _LANE_CUT_RAD)
+            turn_max = u_max[i] * lead_s
+            step = wrap_pi_float(lane_theta + math.pi - c - rows[i][2])
+            step = min(max(step, -turn_max), turn_max)
+            out.append((i, rows[i][2] + step,
+                        [track.x_m + along[i] * hc + lane_y * lc,
+                         track.y_m + along[i] * hs + lane_y * ls]))
+        return out
+
     def _guidance(self, live: Sequence[VehicleState], tasks: Sequence[str], li: int,
                   track: TrackState, fleet: FloatArray, rel_t: FloatArray, sc: CycleScores,
                   run: _RunIn, side: float) -> list[Setpoint]:
@@ -1006,11 +1068,11 @@ class Planner:
             u = gain * omega + um * min(max(error / layer, -1.0), 1.0)
             course[i] = r[2] + min(max(u, -um), um) * lead_s
             speed[i] = af.v_max_mps if tasks[i] == "escape" else self._cruise[live[i].sysid]
-        if "track" in tasks:  # the lane, from the one numpy pass both paths take
-            lane, lane_course, lane_aim = self._lane_steering(tasks, track, fleet, rel_t, side)
-            for i in np.flatnonzero(lane).tolist():
-                course[i] = float(lane_course[i])
-                aim[i] = lane_aim[i].tolist()
+        if "track" in tasks:  # the lane: _lane_steering's operations on floats
+            for i, lane_course, lane_aim in self._lane_steering_floats(
+                    tasks, track, fleet, rows, rel_t, side, u_max):
+                course[i] = lane_course
+                aim[i] = lane_aim
         if slot_rows:
             cos_t = np.cos(fleet[:, 2]).tolist()
             sin_t = np.sin(fleet[:, 2]).tolist()
@@ -1178,11 +1240,13 @@ class Planner:
 
     def _run_in(self, rel_xy: FloatArray, psi0: FloatArray, v_mps: FloatArray,
                 target_v_mps: float, side: float, prev: FloatArray, sc: CycleScores,
-                need: FloatArray, path: _Path | _PathOf | None = None) -> _RunIn:
+                need: FloatArray, path: _Path | _PathOf | None = None,
+                keep: bool = False) -> _RunIn:
         """Predict the fan of turn-and-run-in options and pick the best clear one per UAV.
 
         rel_xy (n, 2) target frame, psi0 (n,) headings relative to the target's, ``need`` (n,)
-        bool: which UAVs to evaluate (the others come back not ok). ``path`` is the target's
+        bool: which UAVs to evaluate (the others come back not ok); ``keep``: judge with the
+        keep margins (_KEEP_MARGINS) instead of the commit margins. ``path`` is the target's
         predicted ``(x, y, dtheta)`` over _PREDICT_T in its frame now when it turns or weaves
         (:func:`~gcs_occupy.model.motion.predict_path`): then every (UAV, option, sample) is
         judged in the target's predicted frame at that sample (:meth:`_judge_on_path`).
@@ -1213,7 +1277,7 @@ class Planner:
                 a.flags.writeable = False
         heading, cos_h, sin_h = fan
         v_max = self.mission.airframe.v_max_mps
-        cos_half, cos_bore, zone_m, hit_m = self._judge_limits
+        cos_half, cos_bore, zone_m, hit_m = self._keep_limits if keep else self._judge_limits
         u_max = self._g_tan / np.maximum(v_mps, 1e-6)  # max_turn_rate(v_mps, bank_max)
         rate = _OPT_FRACTION * u_max[:, None]  # (s, J)
         t = _PREDICT_T[None, None, :]
