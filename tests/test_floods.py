@@ -235,7 +235,9 @@ async def test_mqtt_burst_during_a_lockstepped_run(mosquitto: Broker, mission: M
     received, rejected, dropped = bus["tracks_received"], bus["tracks_rejected"], \
         bus["inbox_dropped"]
     assert received + dropped <= BURST  # (the broker may drop some of a QoS 0 burst too)
-    assert dropped > 0  # the burst outran the receiver: the bounded inbox dropped the rest
+    # Whether the burst outruns the receiver depends on the machine (a fast one drains it),
+    # so the drops are not asserted here: the bounded inbox's exact drop count is proven by
+    # test_the_bus_inbox_is_bounded_and_keeps_room_for_commands.
     assert received >= INBOX_LIMIT - COMMAND_RESERVE
     assert received == rejected + tracks["foreign_updates"] + tracks["superseded"]
     table_rejected = sum(tracks["rejected"].values())
