@@ -1330,12 +1330,17 @@ class Planner:
                 w_rate = w_rate * -1.0
         n_k = _PREDICT_T.size
         k_turn = np.minimum(np.ceil(tau), float(n_k))  # (s, J): first sample past the turn
+        zone_r, hit_r = zone_m * 1.001 + 10.0, hit_m * 1.001 + 10.0  # with a margin
         # The table is read at turning samples only (k < k_turn of an option on its row):
-        # it stops at the last of them (K_turn <= K; the same numbers up to there).
-        k_table = max(int(k_turn.max()), 1)
+        # it stops at the last of them. And it starts where a UAV can first be in the zone
+        # or at a hit: its distance falls by at most (v + V_T) a second while it turns
+        # (the arc's chord is at most its length), so before (D - r) / (v + V_T), less a
+        # sample of margin, no sample is flagged. The same numbers in between.
+        k_table = int(k_turn.max())
+        d_now = np.hypot(rel_xy[:, 0], rel_xy[:, 1])
+        k_start = max(int(np.floor(((d_now - max(zone_r, hit_r))
+                                    / (v_mps + target_v_mps)).min())) - 1, 0)
         sin0, cos0 = np.sin(p0), np.cos(p0)
-        table = _arc_planes(p0 + w_rate * t[..., :k_table], sin0, cos0,
-                            v_mps[:, None, None] / w_rate)  # (s, R, 4, K_turn)
         # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
         # operations); after it the option flies its heading (cos_h, sin_h).
         psi_end = p0[..., 0] + w * tau
@@ -1346,15 +1351,24 @@ class Planner:
         rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
         rel_y = rel_xy[:, 1, None, None]
 
-        # While turning (t < tau) a sample depends on the option only through its rate row
-        # (the straight part is 0), so the turning samples are judged once per row, (s, R, K).
-        flags = np.empty((2, *table.shape[:2], k_table), dtype=bool)  # (hit, zone)
-        judge(table[:, :, 0] + rel_x[..., :k_table], table[:, :, 1] + rel_y, table[:, :, 2],
-              table[:, :, 3], flags)
-        # The first hit and zone sample of each option while it turns (k < ceil(tau)): its
-        # row's first, if that comes before the turn ends (n_k: none).
-        row_first = np.where(flags.any(-1), flags.argmax(-1), n_k)[:, uav_rows, rate_row]
-        firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
+        table: FloatArray | None = None
+        if k_start < k_table:
+            table = planes = _arc_planes(
+                p0 + w_rate * t[..., k_start:k_table], sin0, cos0,
+                v_mps[:, None, None] / w_rate)  # (s, R, 4, k_table - k_start)
+            # While turning (t < tau) a sample depends on the option only through its rate
+            # row (the straight part is 0): the turning samples are judged once per row.
+            flags: BoolArray = np.empty((2, *planes.shape[:2], planes.shape[-1]),
+                                        dtype=np.bool_)  # hit, zone
+            judge(planes[:, :, 0] + rel_x[..., k_start:k_table], planes[:, :, 1] + rel_y,
+                  planes[:, :, 2], planes[:, :, 3], flags)
+            # The first hit and zone sample of each option while it turns (k < ceil(tau)):
+            # its row's first, if that comes before the turn ends (n_k: none).
+            row_first = np.where(flags.any(-1), flags.argmax(-1) + k_start,
+                                 n_k)[:, uav_rows, rate_row]
+            firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
+        else:  # no turning sample can be flagged
+            firsts = np.full((2, k_turn.size), n_k)
         first_hit, first_zone = firsts[0], firsts[1]
 
         # After the turn the path is a straight line in the target frame, p(t) = c0 + u t.
@@ -1368,7 +1382,6 @@ class Planner:
         qa = ux * ux + uy * uy
         qb = c0x * ux + c0y * uy
         qc = c0x * c0x + c0y * c0y
-        zone_r, hit_r = zone_m * 1.001 + 10.0, hit_m * 1.001 + 10.0
         qb2 = qb * qb
         disc_zone = qb2 - qa * (qc - zone_r * zone_r)
         disc_hit = qb2 - qa * (qc - hit_r * hit_r)  # <= disc_zone
@@ -1424,7 +1437,10 @@ class Planner:
         straight_h = v_max * np.maximum(t_hit - tau_h, 0.0)
         # The table's planes at the hit (a hit past the turn reads a sample it has not,
         # clipped: np.where takes the straight run-in's value there).
-        turning = table[rr, row, :, np.minimum(kk, k_table - 1)]  # (m, 4)
+        if table is None:  # every hit is past its turn: np.where takes the run-in's values
+            turning = np.zeros((rr.size, 4))
+        else:
+            turning = table[rr, row, :, np.clip(kk - k_start, 0, table.shape[-1] - 1)]
         hx = (np.where(past, end_x[rr, jj], turning[:, 0])
               + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
         hy = (np.where(past, end_y[rr, jj], turning[:, 1])
