@@ -1438,15 +1438,17 @@ class Planner:
         # The table's planes at the hit (a hit past the turn reads a sample it has not,
         # clipped: np.where takes the straight run-in's value there).
         if table is None:  # every hit is past its turn: np.where takes the run-in's values
-            turning = np.zeros((rr.size, 4))
-        else:
-            turning = table[rr, row, :, np.clip(kk - k_start, 0, table.shape[-1] - 1)]
-        hx = (np.where(past, end_x[rr, jj], turning[:, 0])
+            turning = np.zeros((4, rr.size))
+        else:  # one flat take of the four planes (cheaper than mixed fancy indexing)
+            at = np.minimum(np.maximum(kk - k_start, 0), table.shape[-1] - 1)
+            at += (rr * table.shape[1] + row) * (4 * table.shape[-1])
+            turning = np.take(table, at + (np.arange(4) * table.shape[-1])[:, None])
+        hx = (np.where(past, end_x[rr, jj], turning[0])
               + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
-        hy = (np.where(past, end_y[rr, jj], turning[:, 1])
+        hy = (np.where(past, end_y[rr, jj], turning[1])
               + straight_h * sin_h[jj] + rel_y[rr, 0, 0])
-        hpsi = np.arctan2(np.where(past, sin_h[jj], turning[:, 3]),
-                          np.where(past, cos_h[jj], turning[:, 2]))
+        hpsi = np.arctan2(np.where(past, sin_h[jj], turning[3]),
+                          np.where(past, cos_h[jj], turning[2]))
 
         return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps, has_hit, rr,
                                  jj, kk, hx, hy, hpsi)
