@@ -198,6 +198,7 @@ class TrackTable:
         # One filter per (track id, the target's source rank or None for a foreign track).
         self._new_filter = track_filter
         self._filters: dict[tuple[int, int | None], ImmFilter] = {}
+        self._last_estimate: tuple[tuple[Track, float], float, TrackEstimate] | None = None
 
     # -- what comes in ------------------------------------------------------------------
     def observe(self, xy: Iterable[tuple[float, float]]) -> None:
@@ -345,6 +346,16 @@ class TrackTable:
         return max(self._target.values(), key=_seen)
 
     def _estimate(self, entry: tuple[Track, float], t_s: float) -> TrackEstimate:
+        # The planner's target and the one shown to people are one estimate for the same
+        # time (a cycle asks for both): a report or a new filter comes with a new entry.
+        last = self._last_estimate
+        if last is not None and last[0] is entry and last[1] == t_s:
+            return last[2]
+        estimate = self._predict(entry, t_s)
+        self._last_estimate = (entry, t_s, estimate)
+        return estimate
+
+    def _predict(self, entry: tuple[Track, float], t_s: float) -> TrackEstimate:
         track, seen_t = entry
         age = t_s - seen_t
         # Every estimate is propagated to now; "coasting" flags a stale one.

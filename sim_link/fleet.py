@@ -170,6 +170,7 @@ class FleetRunner:
         self.grants = 0
         self.idle_exit = False
         self._granted: asyncio.Future[None] | None = None  # the paused loop waits on it
+        self._last_control: Any = None  # the last NAMED_VALUE_INT heard (see _deliver)
         self._last_grant_wall = clock()
         self.referee_encoders = [Encoder(sid, self.key, compid=REFEREE_COMPID)
                                  for sid in world.sysids]
@@ -240,7 +241,11 @@ class FleetRunner:
     def _deliver(self, i: int, msg: Any) -> None:
         w = self.world
         if self.lockstep and msg.get_type() == "NAMED_VALUE_INT":
-            self._grant(msg)  # the control plane: never subject to the link's faults
+            # the control plane: never subject to the link's faults; addressed to no one,
+            # so delivered to every vehicle of its link: heeded once
+            if msg is not self._last_control:
+                self._last_control = msg
+                self._grant(msg)
             return
         delay = w.faults.judge(w.sysids[i], w.t_s, "in")
         if delay is None:

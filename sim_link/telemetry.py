@@ -40,7 +40,7 @@ from gcs_occupy.model.scalar_frame import scalar_planning_frame
 from .physics import FleetState
 from .scene import Scene
 from .target import Target
-from .transport import Batch
+from .transport import Batch, packs_directly
 
 Outbound = tuple[int, str, Mapping[str, Any]]
 Item = Outbound | Batch
@@ -309,7 +309,9 @@ class Builders:
             if fields is not None:
                 rows.append(i)
                 given.append(fields)
-        if len(rows) > 1:
+        # A few vehicles' scalar messages go one by one (the encoder packs a dict as fast
+        # as a batch's row, without the batch); arrays always through the record.
+        if len(rows) > 1 and (len(rows) >= SCALAR_MAX_VEHICLES or not packs_directly(name)):
             keys = given[0].keys()
             if all(f.keys() == keys for f in given):
                 try:

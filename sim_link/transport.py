@@ -50,7 +50,8 @@ from gcs_occupy.wire import FrameSplitter
 log = logging.getLogger(__name__)
 
 __all__ = ["Batch", "Encoder", "EncoderSet", "Link", "Packed", "Packer", "Receiver", "TcpLink",
-           "UdpLink", "encode_batch", "encode_batch_into", "signing_key", "unsigned_batches"]
+           "UdpLink", "encode_batch", "encode_batch_into", "packs_directly", "signing_key",
+           "unsigned_batches"]
 
 MAX_DATAGRAM = 1200
 PEER_IDLE_S = 30.0
@@ -132,6 +133,12 @@ class _Layout:
 
 
 _LAYOUTS: dict[str, _Layout | None] = {}
+
+
+def packs_directly(name: str) -> bool:
+    """Whether an unsigned ``name`` with its fields as a dict is packed without pymavlink
+    (scalar fields, no strings: :class:`Encoder`'s own struct path)."""
+    return (_LAYOUTS[name] if name in _LAYOUTS else _Layout.of(name)) is not None
 
 _NUMPY_CODES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4",
                 "q": "<i8", "Q": "<u8", "f": "<f4", "d": "<f8"}

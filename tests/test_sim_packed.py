@@ -33,8 +33,8 @@ from sim_link.transport import (
 )
 from sim_link.world import World
 
-SCALAR_BUILT = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
-"""Built vehicle by vehicle in a small fleet (telemetry.SCALAR_MAX_VEHICLES)."""
+SCALAR_BUILT = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HEARTBEAT", "SYS_STATUS")
+"""Said vehicle by vehicle in a small fleet (telemetry.SCALAR_MAX_VEHICLES)."""
 
 
 def _world(flavour: str, gps_fault: bool) -> World:
@@ -52,8 +52,15 @@ def _pymavlink_frame(name: str, fields: dict[str, Any], sysid: int, seq: int) ->
     return frame
 
 
-@pytest.mark.parametrize(("flavour", "gps_fault"), [("px4", False), ("ardupilot", True)])
-def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> None:
+@pytest.mark.parametrize(("flavour", "gps_fault", "scalar"),
+                         [("px4", False, True), ("ardupilot", True, True),
+                          ("px4", False, False)])
+def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool, scalar: bool,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """``scalar``: a small fleet's own path (SCALAR_MAX_VEHICLES: positions and the
+    autopilots' scalar messages one by one), else every message type batched."""
+    if not scalar:
+        monkeypatch.setattr(telemetry, "SCALAR_MAX_VEHICLES", 0)
     w = _world(flavour, gps_fault)
     encoders = EncoderSet(w.sysids)
     parser = mavlink.MAVLink(None)
@@ -62,14 +69,15 @@ def test_batches_encode_to_pymavlink_frames(flavour: str, gps_fault: bool) -> No
         w.step()
         for item in w.drain_items():
             if not isinstance(item, Batch):
-                # a small fleet's positions, one message each (SCALAR_MAX_VEHICLES)
+                # one message (a small fleet's positions and scalar autopilot messages)
                 i, name, fields = item
-                if name in SCALAR_BUILT:
-                    seen.add(name)
-                    seq = encoders[i].mav.seq
-                    assert encoders[i].encode(name, fields) == _pymavlink_frame(
-                        name, dict(fields), w.sysids[i], seq)
+                assert scalar or name not in SCALAR_BUILT
+                seen.add(name)
+                seq = encoders[i].mav.seq
+                assert encoders[i].encode(name, fields) == _pymavlink_frame(
+                    name, dict(fields), w.sysids[i], seq)
                 continue
+            assert not scalar or item.name not in SCALAR_BUILT
             seqs = [encoders[i].mav.seq for i in item.vehicles]
             frames = encode_batch(item, encoders)
             assert len(frames) == len(item.vehicles)
