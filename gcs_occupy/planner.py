@@ -1520,7 +1520,8 @@ class Planner:
         ok = p_hit >= pr.p_release
         prev_q = prev[rr]
         keep = np.where(np.isfinite(prev_q),
-                        _HYSTERESIS_PER_RAD * np.abs(wrap_pi(heading[jj] - prev_q)), 0.0)
+                        _HYSTERESIS_PER_RAD * np.abs(wrap_pi_inplace(heading[jj] - prev_q)),
+                        0.0)
         # A small preference for earlier hit points: the sooner the occupation, the less
         # time the target has to change its mind (and the shorter the mission).
         t_hit = _PREDICT_T[kk]

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ._types import ArrayLike, FloatArray, as_float
-from .frames import wrap_pi
+from .frames import wrap_pi, wrap_pi_inplace
 
 #: Distance-advantage constant 0.5 e^-1 (the paper's 0.1839): outer pieces meet at r_r.
 DISTANCE_TAIL = 0.5 * np.exp(-1.0)
@@ -229,6 +229,33 @@ def _pair_arrays(ranges_m: Any, defender_ranges_m: Any, weights: Any, defender_w
     return rm, rr, w
 
 
+@lru_cache(maxsize=32)
+def _at_target_constants(ranges_m: tuple[float, float], target_ranges_m: tuple[float, float],
+                         weights: tuple[float, ...], target_weights: tuple[float, ...]
+                         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+    """:func:`situation_pair_at_target`'s constants: :func:`_pair_arrays`' ranges and
+    weights, the effective missile ranges at height 0 ((2, 1), as
+    :func:`effective_missile_range` gives them) and whether no index can divide by zero
+    (every missile range positive and below its radar range)."""
+    rm, rr, w = _pair_arrays(ranges_m, target_ranges_m, weights, target_weights, 1)
+    rmh = effective_missile_range(rm, rr, 0.0)
+    rmh.flags.writeable = False
+    safe = bool((rm > 0.0).all() and (rr > rm).all())
+    return rm, rr, w, rmh, safe
+
+
+@lru_cache(maxsize=64)
+def _speed_pair(v_mps: float, target_v_mps: float) -> FloatArray:
+    """``Tv`` both ways (2, 1) of attackers at ``v_mps`` against a target at
+    ``target_v_mps`` (and back), as :func:`situation_pair_at_target` computes it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.divide(np.array([[target_v_mps], [v_mps]]),
+                          np.array([[v_mps], [target_v_mps]]))
+        tv = _speed_advantage(ratio)
+    tv.flags.writeable = False
+    return tv
+
+
 def situation_pair_at_target(
     x_m: FloatArray, y_m: FloatArray, theta_rad: FloatArray, v_mps: float,
     target_v_mps: float, ranges_m: tuple[float, float],
@@ -238,34 +265,39 @@ def situation_pair_at_target(
     """``S`` both ways of attackers at ``(x_m, y_m)`` (1-d arrays) heading ``theta_rad`` at
     ``v_mps`` against a target at the origin heading 0 at ``target_v_mps`` (heights 0): what
     :func:`situation_pair` gives as ``ours.S`` and ``theirs.S`` for those states, bit for bit
-    (the same operations on the same (2, m) rows, without its general-shape overhead)."""
+    (the same operations on the same (2, m) rows, without its general-shape overhead; the
+    constants of one mission and speed pair are computed once, and a piecewise index whose
+    inner piece holds everywhere, the usual case at a hit point, is that piece alone)."""
     m = np.shape(x_m)[0]
-    zero = np.zeros(m)
+    rm, rr, w, rmh, safe = _at_target_constants(
+        (float(ranges_m[0]), float(ranges_m[1])),
+        (float(target_ranges_m[0]), float(target_ranges_m[1])), tuple(weights),
+        tuple(target_weights))
     d_xy = np.empty((2, 2, m))  # [x, y] of defender - attacker, rows (ours, theirs)
-    np.subtract(zero, x_m, out=d_xy[0, 0])
-    np.subtract(x_m, zero, out=d_xy[0, 1])
-    np.subtract(zero, y_m, out=d_xy[1, 0])
-    np.subtract(y_m, zero, out=d_xy[1, 1])
+    d_xy[0, 1] = x_m  # x - 0 is x, bit for bit (signed zeros too)
+    d_xy[1, 1] = y_m
+    np.subtract(0.0, d_xy[:, 1], out=d_xy[:, 0])
     distance = np.hypot(d_xy[0], d_xy[1])
     xi = np.arctan2(d_xy[1], d_xy[0])
-    # aspect_angles: q = |wrap_pi(attacker heading - xi)|, phi = |wrap_pi(defender's - xi)|
+    # aspect_angles: q = |wrap_pi(attacker heading - xi)|, phi = |wrap_pi(defender's - xi)|;
+    # ang[0] = theta - xi (ours' q, theirs' phi), ang[1] = 0 - xi (ours' phi, theirs' q), so
+    # Ta = 1 - (|ang[0]| + |ang[1]|) / (2 pi) on both rows (the sum commutes exactly).
     ang = np.empty((2, 2, m))
-    np.subtract(theta_rad, xi[0], out=ang[0, 0])
-    np.subtract(zero, xi[1], out=ang[0, 1])
-    np.subtract(zero, xi[0], out=ang[1, 0])
-    np.subtract(theta_rad, xi[1], out=ang[1, 1])
-    ang = wrap_pi(ang)
-    ta = angle_advantage(ang[0], ang[1])
-    rm, rr, w = _pair_arrays((ranges_m[0], ranges_m[1]),
-                             (target_ranges_m[0], target_ranges_m[1]), weights,
-                             target_weights, 1)
+    np.subtract(theta_rad, xi, out=ang[0])
+    np.subtract(0.0, xi, out=ang[1])
+    np.abs(wrap_pi_inplace(ang), out=ang)
+    ta = 1.0 - (ang[0] + ang[1]) / (2.0 * np.pi)
     # The speed ratios are one per row: Tv once per row, broadcast in the sum.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.divide(np.array([[target_v_mps], [v_mps]]),
-                          np.array([[v_mps], [target_v_mps]]))
-        tr = _range_advantage(distance, rm, rr)
-        tv = _speed_advantage(ratio)
-        tsd = _distance_advantage(distance, rm, rr, zero)
+    tv = _speed_pair(float(v_mps), float(target_v_mps))
+    near_missile = bool((distance < rm).all())
+    within_missile = bool((distance < rmh).all())
+    if safe and near_missile and within_missile:  # the inner pieces, nothing to divide by 0
+        tr = 1.0 - 0.05 * distance / rm
+        tsd: FloatArray | float = 1.0
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tr = _range_advantage(distance, rm, rr)
+            tsd = _distance_advantage(distance, rm, rr, np.zeros(m))
     s = w[0] * ta + w[1] * tr + w[2] * tv + w[3] * tsd
     return s[0], s[1]
 
