@@ -581,12 +581,17 @@ class Engagement:
         # Missiles in flight (released, not yet judged) still count: the judgement follows.
         in_flight = sum(1 for r in self.releases if r.hit is None)
         tg = self._target
-        live_xy = self._view_xyz[[self._uav_index[s] for s in live]][:, :2]
-        live_xy = live_xy[~np.isnan(live_xy).any(axis=1)]
-        escaped = tg is not None and not tg.destroyed and target_escaped(
-            live_xy, (tg.x_m, tg.y_m, tg.theta_rad, tg.v_mps),
-            self.mission.airframe.v_max_mps, self.mission.sim.surveillance_range_m,
-            self.mission.enemy.motion)
+        escaped = False
+        if tg is not None and not tg.destroyed:
+            # where the live ones were seen this cycle (rows of plain floats: a few UAVs)
+            rows = self._view_xyz.tolist()
+            seen = [rows[k][:2] for k in (self._uav_index[s] for s in live)]
+            live_xy = np.array([xy for xy in seen if xy[0] == xy[0] and xy[1] == xy[1]],
+                               dtype=float).reshape(-1, 2)
+            escaped = target_escaped(
+                live_xy, (tg.x_m, tg.y_m, tg.theta_rad, tg.v_mps),
+                self.mission.airframe.v_max_mps, self.mission.sim.surveillance_range_m,
+                self.mission.enemy.motion)
         state = ExitState(
             t_s=t, duration_s=self.options.max_duration_s or self.mission.duration_s,
             aborted=decision.phase is Phase.ABORT, kill_t_s=self.kill_t,

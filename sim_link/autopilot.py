@@ -157,10 +157,21 @@ def _cruise(m: Mission, u: Uav) -> float:
     return u.speed_mps
 
 
+TICK_SCALAR_MAX = 8
+"""Fleets smaller than this find :func:`tick_conditions` in plain Python."""
+
+
 def tick_conditions(s: ph.FleetState) -> tuple[list[bool], list[bool]]:
     """What :meth:`Autopilot.tick` reads from the state, for every vehicle at once: climbed
     (TAKEOFF, airborne, within 2 m of the take-off altitude) and landed (on the ground,
     IDLE)."""
+    if s.n < TICK_SCALAR_MAX:  # a few vehicles: plain Python (numpy's cost is per call)
+        mode, ground = s.mode.tolist(), s.on_ground.tolist()
+        alt, cmd = s.alt_m.tolist(), s.cmd_alt_m.tolist()
+        takeoff, idle = int(ph.TAKEOFF), int(ph.IDLE)
+        return ([m == takeoff and not g and a >= c - 2.0
+                 for m, g, a, c in zip(mode, ground, alt, cmd, strict=True)],
+                [g and m == idle for m, g in zip(mode, ground, strict=True)])
     climbed = (s.mode == ph.TAKEOFF) & ~s.on_ground & (s.alt_m >= s.cmd_alt_m - 2.0)
     landed = s.on_ground & (s.mode == ph.IDLE)
     return climbed.tolist(), landed.tolist()

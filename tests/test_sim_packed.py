@@ -273,3 +273,28 @@ def test_a_small_fleet_says_what_the_vectorised_builders_say(
             x, y = a[2][key], b[2][key]
             assert x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), (
                 a[1], key, x, y)
+
+
+def test_a_small_fleets_tick_conditions_are_the_vectorised_ones(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Climbed and landed, found in Python for a few vehicles, as numpy finds them: every
+    combination of mode, ground, and altitude around (and exactly at) the 2 m band, NaN."""
+    from sim_link import autopilot
+
+    w = _world("px4", False)
+    s = w.state
+    rng = np.random.default_rng(11)
+    seen: set[tuple[bool, bool]] = set()
+    for _ in range(300):
+        s.mode[:] = rng.integers(0, 6, s.n)
+        s.on_ground[:] = rng.random(s.n) < 0.5
+        s.cmd_alt_m[:] = rng.choice([100.0, math.nan], s.n, p=[0.9, 0.1])
+        s.alt_m[:] = s.cmd_alt_m - rng.choice([0.0, 1.0, 2.0, 2.0 + 1e-9, 5.0], s.n)
+        got = autopilot.tick_conditions(s)
+        with monkeypatch.context() as m:
+            m.setattr(autopilot, "TICK_SCALAR_MAX", 0)
+            want = autopilot.tick_conditions(s)
+        assert got == want
+        seen.update(zip(*got, strict=True))
+        assert all(isinstance(v, bool) for v in got[0] + got[1])
+    assert {(True, False), (False, True), (False, False)} <= seen  # each case met
