@@ -410,6 +410,7 @@ class Planner:
         self._pending_events: list[str] = []
         self._relative_Ts: dict[int, FloatArray] = {}
         self._fans: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._fan_xy: dict[float, tuple[FloatArray, FloatArray]] = {}
         self._lanes: dict[float, float] = {}  # target speed -> lane offset, m
         # The current track's heading history (1 Hz, unwrapped) and the motion fitted to it.
         self._hist_track: int | None = None
@@ -1228,6 +1229,18 @@ class Planner:
             self._lanes[target_v_mps] = lane
         return lane
 
+    def _fan_planes(self, side: float) -> tuple[FloatArray, FloatArray]:
+        """The run-in options' (cos, sin) of their headings (2, J) and the same times the
+        top speed: fixed per side."""
+        planes = self._fan_xy.get(side)
+        if planes is None:
+            _, cos_h, sin_h = self._fans[side]
+            cs = np.stack([cos_h, sin_h])
+            planes = self._fan_xy[side] = (cs, self.mission.airframe.v_max_mps * cs)
+            for a in planes:
+                a.flags.writeable = False
+        return planes
+
     def _relative_T(self, n: int) -> FloatArray:
         """``T`` of ``n`` UAVs against one target (constant for a fleet size)."""
         t = self._relative_Ts.get(n)
@@ -1284,7 +1297,11 @@ class Planner:
         turn = wrap_pi_inplace(heading - psi0[:, None])  # (s, J)
         neg = turn < 0.0
         w = np.where(neg, -rate, rate)  # signed turn rate (turn >= 0: +rate)
-        tau = np.abs(turn) / rate
+        n_opt = heading.size
+        # Per option (s, J), one block: tau, then the turn's end point x and y (below), so
+        # the clear options' values are gathered in one take.
+        opt = np.empty((3, s, n_opt))
+        tau = np.divide(np.abs(turn), rate, out=opt[0])
         p0 = psi0[:, None, None]
 
         def judge(x: FloatArray, y: FloatArray, cos_p: FloatArray, sin_p: FloatArray,
@@ -1342,12 +1359,15 @@ class Planner:
                                     / (v_mps + target_v_mps)).min())) - 1, 0)
         sin0, cos0 = np.sin(p0), np.cos(p0)
         # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
-        # operations); after it the option flies its heading (cos_h, sin_h).
+        # operations, in opt[1:3] beside tau); after it the option flies its heading.
         psi_end = p0[..., 0] + w * tau
         radius_end = v_mps[:, None] / w
-        end_x = radius_end * (np.sin(psi_end) - sin0[..., 0])  # (s, J)
-        end_y = radius_end * (cos0[..., 0] - np.cos(psi_end))
-        uav_rows = np.arange(s)[:, None]
+        end = opt[1:3]  # (2, s, J)
+        np.sin(psi_end, out=end[0])
+        end[0] -= sin0[..., 0]
+        np.cos(psi_end, out=end[1])
+        np.subtract(cos0[..., 0], end[1], out=end[1])
+        end *= radius_end
         rel_x = rel_xy[:, 0, None, None] - target_v_mps * t  # (s, 1, K)
         rel_y = rel_xy[:, 1, None, None]
 
@@ -1365,60 +1385,59 @@ class Planner:
             # The first hit and zone sample of each option while it turns (k < ceil(tau)):
             # its row's first, if that comes before the turn ends (n_k: none).
             row_first = np.where(flags.any(-1), flags.argmax(-1) + k_start,
-                                 n_k)[:, uav_rows, rate_row]
+                                 n_k)[:, np.arange(s)[:, None], rate_row]
             firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
         else:  # no turning sample can be flagged
             firsts = np.full((2, k_turn.size), n_k)
-        first_hit, first_zone = firsts[0], firsts[1]
 
         # After the turn the path is a straight line in the target frame, p(t) = c0 + u t.
         # What decides an option there: its first hit, and any zone sample before it. So
         # only a line through (a margin of) the hit radius has samples that matter, from
         # where it enters the zone's radius to where it leaves the hit radius (a sample of
         # margin either side); those few are judged, exactly as the full grid would be.
-        ux, uy = v_max * cos_h - target_v_mps, v_max * sin_h
-        c0x = end_x + rel_xy[:, 0, None] - v_max * cos_h * tau
-        c0y = end_y + rel_xy[:, 1, None] - v_max * sin_h * tau
-        qa = ux * ux + uy * uy
-        qb = c0x * ux + c0y * uy
-        qc = c0x * c0x + c0y * c0y
+        # x and y (and zone and hit) side by side in (2, ...) arrays: the same operations.
+        cs, v_cs = self._fan_planes(side)  # (cos_h, sin_h), v_max (cos_h, sin_h): (2, J)
+        u = v_cs.copy()
+        u[0] -= target_v_mps  # (ux, uy)
+        c0 = end + rel_xy.T[:, :, None]
+        c0 -= v_cs[:, None, :] * tau  # (2, s, J)
+        uu, cu, cc = u * u, c0 * u[:, None, :], c0 * c0
+        qa, qb, qc = uu[0] + uu[1], cu[0] + cu[1], cc[0] + cc[1]
         qb2 = qb * qb
-        disc_zone = qb2 - qa * (qc - zone_r * zone_r)
-        disc_hit = qb2 - qa * (qc - hit_r * hit_r)  # <= disc_zone
-        k_lo = np.maximum(k_turn, np.floor((-qb - np.sqrt(np.maximum(disc_zone, 0.0))) / qa)
-                          - 1.0)
-        k_hi = np.minimum(float(n_k - 1),
-                          np.ceil((-qb + np.sqrt(np.maximum(disc_hit, 0.0))) / qa) + 1.0)
-        count = np.where(disc_hit >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0),
+        # The discriminants of the zone's and the hit's radius (the hit's is the smaller).
+        disc = qb2 - qa * (qc - np.array([zone_r * zone_r, hit_r * hit_r])[:, None, None])
+        root = np.sqrt(np.maximum(disc, 0.0))
+        mqb = -qb
+        k_lo = np.maximum(k_turn, np.floor((mqb - root[0]) / qa) - 1.0)
+        k_hi = np.minimum(float(n_k - 1), np.ceil((mqb + root[1]) / qa) + 1.0)
+        count = np.where(disc[1] >= 0.0, np.maximum(k_hi - k_lo + 1.0, 0.0),
                          0.0).astype(np.intp)
         per = count.ravel()
         n_post = int(per.sum())
         if n_post:
             # Flat indices: option o = (UAV, option) and sample k of each judged sample.
             o = np.repeat(np.arange(per.size), per)
-            k = np.repeat(k_lo.ravel().astype(np.intp) - (np.cumsum(per) - per), per)
+            start = np.cumsum(per) - per
+            k = np.repeat(k_lo.ravel().astype(np.intp) - start, per)
             k += np.arange(n_post)
-            n_opt = count.shape[1]
             us = o // n_opt
-            j_p = o - us * n_opt
-            cos_p, sin_p = np.take(cos_h, j_p), np.take(sin_h, j_p)
-            straight_p = v_max * np.maximum(np.take(_PREDICT_T, k) - np.take(tau, o), 0.0)
-            zone_p, hit_p = judge(
-                np.take(end_x, o) + straight_p * cos_p + np.take(rel_x, us * n_k + k),
-                np.take(end_y, o) + straight_p * sin_p + np.take(rel_xy[:, 1], us),
-                cos_p, sin_p)
+            cs_p = np.take(cs, o - us * n_opt, axis=1)  # (cos, sin) of each sample's option
+            t_p = np.take(_PREDICT_T, k)
+            straight_p = v_max * np.maximum(t_p - np.take(tau, o), 0.0)
+            xy = np.take(end.reshape(2, -1), o, axis=1)
+            xy += straight_p * cs_p
+            rel_p = np.take(rel_xy.T, us, axis=1)
+            rel_p[0] -= target_v_mps * t_p  # rel_x at the sample
+            xy += rel_p
+            flags_p: BoolArray = np.empty((2, n_post), dtype=np.bool_)  # hit, zone
+            judge(xy[0], xy[1], cs_p[0], cs_p[1], flags_p)
             # The first hit and zone sample of each option after the turn: the first of its
-            # judged samples (in option, then sample order) that is one; those of the turn
-            # came earlier.
-            for flag, first_of in ((hit_p, first_hit), (zone_p, first_zone)):
-                fo, fk = o[flag], k[flag]
-                if fo.size == 0:
-                    continue
-                lead = np.empty(fo.size, dtype=bool)
-                lead[0] = True
-                np.not_equal(fo[1:], fo[:-1], out=lead[1:])
-                fo, fk = fo[lead], fk[lead]
-                first_of[fo] = np.minimum(first_of[fo], fk)
+            # judged samples that is one (each option's samples are one run, in order);
+            # those of the turn came earlier.
+            judged = np.flatnonzero(per)
+            first_p = np.minimum.reduceat(np.where(flags_p, k, n_k), start[judged], axis=1)
+            firsts[:, judged] = np.minimum(firsts[:, judged], first_p)
+        first_hit, first_zone = firsts[0], firsts[1]
 
         has_hit = (first_hit < n_k).reshape(s, -1)
         first = np.where(has_hit, first_hit.reshape(s, -1), n_k - 1)  # (s, J)
@@ -1430,25 +1449,23 @@ class Planner:
         if rr.size == 0:
             return out
         kk = first[rr, jj]
-        # The hit point and heading there, as the prediction's formula gives them.
-        row, t_hit = rate_row[rr, jj], _PREDICT_T[kk]
-        tau_h = tau[rr, jj]
-        past = tau_h <= t_hit
+        # The hit point and heading there, as the prediction's formula gives them: past its
+        # turn from the end point along the option's heading, else the table's planes.
+        tau_h, end_hx, end_hy = np.take(opt[:3].reshape(3, -1), rr * n_opt + jj, axis=1)
+        t_hit = _PREDICT_T[kk]
         straight_h = v_max * np.maximum(t_hit - tau_h, 0.0)
-        # The table's planes at the hit (a hit past the turn reads a sample it has not,
-        # clipped: np.where takes the straight run-in's value there).
-        if table is None:  # every hit is past its turn: np.where takes the run-in's values
-            turning = np.zeros((4, rr.size))
-        else:  # one flat take of the four planes (cheaper than mixed fancy indexing)
+        cs_h = np.take(cs, jj, axis=1)
+        flown = np.concatenate(((end_hx, end_hy), cs_h))  # x, y, cos, sin past the turn
+        if table is not None:  # one flat take of the four planes
+            # (a hit past its turn reads a sample the table has not: clipped, not taken)
             at = np.minimum(np.maximum(kk - k_start, 0), table.shape[-1] - 1)
-            at += (rr * table.shape[1] + row) * (4 * table.shape[-1])
+            at += (rr * table.shape[1] + rate_row[rr, jj]) * (4 * table.shape[-1])
             turning = np.take(table, at + (np.arange(4) * table.shape[-1])[:, None])
-        hx = (np.where(past, end_x[rr, jj], turning[0])
-              + straight_h * cos_h[jj] + rel_x[rr, 0, kk])
-        hy = (np.where(past, end_y[rr, jj], turning[1])
-              + straight_h * sin_h[jj] + rel_y[rr, 0, 0])
-        hpsi = np.arctan2(np.where(past, sin_h[jj], turning[3]),
-                          np.where(past, cos_h[jj], turning[2]))
+            flown = np.where(tau_h <= t_hit, flown, turning)
+        # (no table: no turning sample is flagged, every hit is past its turn)
+        hx = flown[0] + straight_h * cs_h[0] + rel_x[rr, 0, kk]
+        hy = flown[1] + straight_h * cs_h[1] + rel_y[rr, 0, 0]
+        hpsi = np.arctan2(flown[3], flown[2])
 
         return self._pick_run_in(out, sel, n, heading, prev, sc, target_v_mps, has_hit, rr,
                                  jj, kk, hx, hy, hpsi)
