@@ -392,6 +392,7 @@ class Planner:
         self.mission = mission
         self.params: ScoringParams = mission.scoring_params()
         self._order = tuple(u.sysid for u in mission.uavs)
+        self._mission_ids = frozenset(self._order)
         self._offsets = {u.sysid: np.array(u.formation_offset_m) for u in mission.uavs}
         self._cruise = {u.sysid: u.speed_mps for u in mission.uavs}
         self._alt = {u.sysid: u.alt_m for u in mission.uavs}
@@ -489,7 +490,7 @@ class Planner:
         """One planning cycle; synchronous, deterministic, no I/O."""
         events = self._pending_events
         self._pending_events = []
-        mission_ids = set(self._order)
+        mission_ids = self._mission_ids
         by_id = {v.sysid: v for v in vehicles if v.sysid in mission_ids}
         self._seen.update(by_id)
         live = [by_id[s] for s in self._order if s in by_id and by_id[s].link_ok]
@@ -698,7 +699,7 @@ class Planner:
         rel = fleet[:, :2] - target[:2]
         rel_t = np.empty((n, 2))  # np.stack's result, without its overhead
         rel_t[:, 0], rel_t[:, 1] = rel @ h, rel @ left
-        psi0 = wrap_pi(fleet[:, 2] - track.theta_rad)
+        psi0 = wrap_pi_inplace(fleet[:, 2] - track.theta_rad)
         if self._side is None:
             # The side of the target's track the fleet attacks from: where its centroid is.
             self._side = 1.0 if float(rel_t[:, 1].mean()) >= 0.0 else -1.0
@@ -781,13 +782,16 @@ class Planner:
         # Per-UAV values as Python floats: one tolist per array, not a float() per value.
         cols = {name: getattr(sc, name).tolist() for name in _UAV_COLUMNS}
         pseudo, best_xy = sc.pseudo_xy.tolist(), sc.best_xy.tolist()
-        hit_w = (target[:2] + run.hit_xy[:, :1] * h + run.hit_xy[:, 1:] * left).tolist()
         ok, hit_p = run.ok.tolist(), run.hit_P.tolist()
+        # The placeholders in the world frame, target + x h + y left (numpy's operations).
+        hc, hs, ls = float(h[0]), float(h[1]), float(left[0])
+        hit_w = [(track.x_m + hx * hc + hy * ls, track.y_m + hx * hs + hy * hc) if ok[i]
+                 else None for i, (hx, hy) in enumerate(run.hit_xy.tolist())]
         # Positional, in UavDecision's field order (_UAV_COLUMNS between task and pseudo_xy_m).
         uavs = [UavDecision(*(
             v.sysid, "leader" if i == li else "wingman", tasks[i], *values,
             (pseudo[i][0], pseudo[i][1]), (best_xy[i][0], best_xy[i][1]),
-            (hit_w[i][0], hit_w[i][1]) if ok[i] else None, hit_p[i] if ok[i] else math.nan))
+            hit_w[i], hit_p[i] if ok[i] else math.nan))
             for i, (v, values) in enumerate(zip(live, zip(*cols.values(), strict=True),
                                                 strict=True))]
         return Decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
