@@ -629,8 +629,10 @@ def _best_candidates(pr: ScoringParams, n: int, col: FloatArray, along: FloatArr
                      grid_index: IntArray | None) -> tuple[list[int], list[float]]:
     """:func:`score_cycle`'s best candidate per UAV among the columns given (candidates in
     the target's frame, their W rows without the speed term and F rows without the per-UAV
-    constant; ``grid_index``: their indices in the grid, None: the whole grid): its grid
-    index (the first of equal F) and ``F - cf`` there (-inf: none)."""
+    constant; ``grid_index``: their indices in the grid, None: the whole grid; ``col``
+    (6, n, 1): per UAV its x and y in the target's frame, a / V_T^2, the W threshold, a and
+    -1 / 2a of the reach test): its grid index (the first of equal F) and ``F - cf`` there
+    (-inf: none)."""
     dx_c = np.subtract(along, col[0])  # candidate - UAV, (n, c)
     dy_c = np.subtract(across, col[1])
     sq = np.multiply(dx_c, dx_c)
@@ -641,11 +643,11 @@ def _best_candidates(pr: ScoringParams, n: int, col: FloatArray, along: FloatArr
         np.multiply(lead, lead, out=lead)
         feasible: BoolArray = lead >= np.multiply(sq, col[2], out=dx_c)
     else:  # reachable_within as _candidate_terms writes it
+        # (col[5] is np.where(a > 0, -0.5 / a, 0), taken per UAV on floats: the same values)
         a_col, b = col[4], np.multiply(dx_c, 2.0 * tv, out=dx_c)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_2a = np.where(a_col > 0.0, -0.5 / a_col, 0.0)
-        vertex = np.minimum(np.maximum(b * inv_2a, 0.0), pr.horizon_s)
-        vertex = np.where(a_col > 0.0, vertex, pr.horizon_s)
+        vertex = np.minimum(np.maximum(b * col[5], 0.0), pr.horizon_s)
+        if not (a_col > 0.0).all():
+            vertex = np.where(a_col > 0.0, vertex, pr.horizon_s)
         feasible = (vertex * a_col + b) * vertex + sq <= 0.0
     safe = pr.safe_distance_m
     if n > 1 and not separated:
@@ -807,8 +809,10 @@ def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
             simple_reach = False
         if r_lo - safe <= c[1] <= r_hi + safe:
             separated = False
-        per.append([ux_t, uy_t, a / tv2 if a > 0.0 else 0.0, thr, a])
-    col = np.array(per).T[:, :, None]  # (5, n, 1)
+        # the vertex factor of the reach test, -1 / 2a (0 when a <= 0: no vertex)
+        per.append([ux_t, uy_t, a / tv2 if a > 0.0 else 0.0, thr, a,
+                    -0.5 / a if a > 0.0 else 0.0])
+    col = np.array(per).T[:, :, None]  # (6, n, 1)
     # Only candidates with P > p_best_min can be the best: with one W row for the fleet,
     # those of W above the lowest threshold are a tail of the row sorted by W (kept), so
     # the passes below run on that tail alone (in the usual scene, a quarter of the grid).
