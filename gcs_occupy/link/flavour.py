@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 # MAV_AUTOPILOT
@@ -37,6 +38,7 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
 
 
+@functools.lru_cache(maxsize=1024)  # read for every vehicle every cycle; a handful of modes
 def mode_name(flavour: str, base_mode: int, custom_mode: int) -> str:
     """A readable mode name from a HEARTBEAT (``UNKNOWN(n)`` for numbers we do not know)."""
     if not base_mode & MODE_FLAG_CUSTOM_MODE_ENABLED:
