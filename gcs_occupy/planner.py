@@ -394,6 +394,7 @@ class Planner:
         self._order = tuple(u.sysid for u in mission.uavs)
         self._mission_ids = frozenset(self._order)
         self._offsets = {u.sysid: np.array(u.formation_offset_m) for u in mission.uavs}
+        self._offset_floats = {s: (float(d[0]), float(d[1])) for s, d in self._offsets.items()}
         self._cruise = {u.sysid: u.speed_mps for u in mission.uavs}
         self._alt = {u.sysid: u.alt_m for u in mission.uavs}
         self._phase = Phase.CONNECT
@@ -638,9 +639,24 @@ class Planner:
 
     # -- formation -----------------------------------------------------------------------
     def _slots_xy(self, vs: Sequence[VehicleState], leader: VehicleState) -> FloatArray:
-        """The formation slots (m, 2) of ``vs`` behind ``leader``, one vectorised call."""
+        """The formation slots (m, 2) of ``vs`` behind ``leader``, one vectorised call
+        (a small fleet's on floats, :meth:`_slots_list`)."""
+        if len(vs) <= _SMALL_FLEET:
+            return np.array(self._slots_list(vs, leader)).reshape(-1, 2)
         offsets = np.array([self._offsets[v.sysid] for v in vs]).reshape(-1, 2)
         return formation_slot(np.array([leader.x_m, leader.y_m]), leader.theta_rad, offsets)
+
+    def _slots_list(self, vs: Sequence[VehicleState], leader: VehicleState
+                    ) -> list[tuple[float, float]]:
+        """:func:`formation_slot`'s operations on floats, per wingman (numpy's cos and sin of
+        the leader's heading): the same slots bit for bit, without numpy's per-call cost."""
+        c, s = float(np.cos(leader.theta_rad)), float(np.sin(leader.theta_rad))
+        px, py = leader.x_m, leader.y_m
+        out = []
+        for v in vs:
+            d0, d1 = self._offset_floats[v.sysid]
+            out.append((px + c * d0 - s * d1, py + s * d0 + c * d1))
+        return out
 
     def _slot_setpoints(self, vs: Sequence[VehicleState], leader: VehicleState
                         ) -> list[Setpoint]:
@@ -1045,11 +1061,11 @@ class Planner:
         point_vel = [(pvx, pvy)] * n
         slot_rows = [i for i, t in enumerate(tasks) if t == "slot"]
         if slot_rows:
-            slots = self._slots_xy([live[i] for i in slot_rows], leader).tolist()
+            slots = self._slots_list([live[i] for i in slot_rows], leader)
             lvx = leader.v_mps * math.cos(leader.theta_rad)
             lvy = leader.v_mps * math.sin(leader.theta_rad)
             for i, xy in zip(slot_rows, slots, strict=True):
-                aim[i] = xy
+                aim[i] = list(xy)
                 point_vel[i] = (lvx, lvy)
         # VSG (vsg_turn_rate with u_max = max_turn_rate(v, bank_max), k = u_max)
         g_tan = self._g_tan
