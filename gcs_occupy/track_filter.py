@@ -37,6 +37,9 @@ from .model._types import FloatArray
 
 CV, CT = 0, 1
 _H = np.hstack([np.eye(4), np.zeros((4, 1))])
+_EYE5 = np.eye(5)
+_EYE5.flags.writeable = False
+_H.flags.writeable = False
 _SMALL_OMEGA_RAD = 1e-6
 """Below this turn angle over a step the CT model uses its series limit."""
 _OMEGA_FLOOR_VAR = 1e-10
@@ -72,6 +75,8 @@ class ImmFilter:
         self.R = np.diag([params.sigma_m ** 2] * 2 + [params.sigma_mps ** 2] * 2)
         self.restarts = 0
         self._last_z: tuple[float, ...] | None = None
+        # _predict's matrices of dt alone, per model: (dt, F (CV only), Q)
+        self._fixed: dict[int, tuple[float, FloatArray, FloatArray]] = {}
 
     # -- what comes in ----------------------------------------------------------------
     def update(self, t_s: float, x_m: float, y_m: float, theta_rad: float, v_mps: float
@@ -99,7 +104,7 @@ class ImmFilter:
             S_inv = np.linalg.inv(S)
             K = Pp[:, :4] @ S_inv
             xs[j] = xp + K @ nu
-            Ps[j] = (np.eye(5) - K @ _H) @ Pp
+            Ps[j] = (_EYE5 - K @ _H) @ Pp
             nis[j] = float(nu @ S_inv @ nu)
             like[j] = math.exp(-0.5 * min(nis[j], 700.0)) / math.sqrt(
                 (2.0 * math.pi) ** 4 * float(np.linalg.det(S)))
@@ -145,17 +150,26 @@ class ImmFilter:
         p = self.p
         if dt <= 0.0:
             return x.copy(), P.copy()
+        # The matrices that depend on dt alone, built once per report interval (read-only).
+        fixed = self._fixed.get(model)
+        if fixed is None or fixed[0] != dt:
+            if model == CV:
+                F = np.eye(5)
+                F[0, 2] = F[1, 3] = dt
+                F[4, 4] = 0.0
+                Q = _accel_noise(p.accel_cv_mps2, dt)
+                Q[4, 4] = _OMEGA_FLOOR_VAR
+            else:
+                F = np.empty((0, 0))  # the CT model's is its Jacobian, per state
+                Q = _accel_noise(p.accel_ct_mps2, dt)
+                Q[4, 4] = p.turn_accel_radps2 ** 2 * dt
+            F.flags.writeable = Q.flags.writeable = False
+            fixed = self._fixed[model] = (dt, F, Q)
+        _, F, Q = fixed
         if model == CV:
-            F = np.eye(5)
-            F[0, 2] = F[1, 3] = dt
-            F[4, 4] = 0.0
             xp = F @ x
-            Q = _accel_noise(p.accel_cv_mps2, dt)
-            Q[4, 4] = _OMEGA_FLOOR_VAR
         else:
             xp, F = _ct_step(x, dt)
-            Q = _accel_noise(p.accel_ct_mps2, dt)
-            Q[4, 4] = p.turn_accel_radps2 ** 2 * dt
         Pp = F @ P @ F.T + Q
         return xp, 0.5 * (Pp + Pp.T)
 
