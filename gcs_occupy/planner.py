@@ -1549,16 +1549,18 @@ class Planner:
             pr.enemy_situation_weights)
         w_hit = total_advantage(self._relative_T(n), s_hit, pr.b1, pr.b2)
         # P of the hit point against this cycle's candidates (the same span as sc.P).
-        lo, hi = sc.W_lo[sel], sc.W_hi[sel]
+        q_rows = sel[rr]
+        lo, hi = sc.W_lo[q_rows], sc.W_hi[q_rows]
         span = np.where(hi > lo, hi - lo, 1.0)
-        p_hit = np.minimum(np.maximum((w_hit - lo[rr]) / span[rr], 0.0), 1.0)  # np.clip
+        p_hit = np.minimum(np.maximum((w_hit - lo) / span, 0.0), 1.0)  # np.clip
         f_hit = pr.eta1 * w_hit - pr.eta3 * threat_hit
 
         ok = p_hit >= pr.p_release
-        prev_q = prev[rr]
-        keep = np.where(np.isfinite(prev_q),
-                        _HYSTERESIS_PER_RAD * np.abs(wrap_pi_inplace(heading[jj] - prev_q)),
-                        0.0)
+        keep: FloatArray | float = 0.0  # no run-in flown last cycle: no preference
+        if not np.isnan(prev).all():
+            prev_q = prev[rr]
+            keep = np.where(np.isfinite(prev_q), _HYSTERESIS_PER_RAD
+                            * np.abs(wrap_pi_inplace(heading[jj] - prev_q)), 0.0)
         # A small preference for earlier hit points: the sooner the occupation, the less
         # time the target has to change its mind (and the shorter the mission).
         t_hit = _PREDICT_T[kk]

@@ -232,16 +232,14 @@ def _pair_arrays(ranges_m: Any, defender_ranges_m: Any, weights: Any, defender_w
 @lru_cache(maxsize=32)
 def _at_target_constants(ranges_m: tuple[float, float], target_ranges_m: tuple[float, float],
                          weights: tuple[float, ...], target_weights: tuple[float, ...]
-                         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+                         ) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
     """:func:`situation_pair_at_target`'s constants: :func:`_pair_arrays`' ranges and
-    weights, the effective missile ranges at height 0 ((2, 1), as
-    :func:`effective_missile_range` gives them) and whether no index can divide by zero
-    (every missile range positive and below its radar range)."""
+    weights and whether every missile range is positive and below its radar range (then
+    no index divides by zero, and the effective missile range at height 0 is the missile
+    range)."""
     rm, rr, w = _pair_arrays(ranges_m, target_ranges_m, weights, target_weights, 1)
-    rmh = effective_missile_range(rm, rr, 0.0)
-    rmh.flags.writeable = False
     safe = bool((rm > 0.0).all() and (rr > rm).all())
-    return rm, rr, w, rmh, safe
+    return rm, rr, w, safe
 
 
 @lru_cache(maxsize=64)
@@ -269,7 +267,7 @@ def situation_pair_at_target(
     constants of one mission and speed pair are computed once, and a piecewise index whose
     inner piece holds everywhere, the usual case at a hit point, is that piece alone)."""
     m = np.shape(x_m)[0]
-    rm, rr, w, rmh, safe = _at_target_constants(
+    rm, rr, w, safe = _at_target_constants(
         (float(ranges_m[0]), float(ranges_m[1])),
         (float(target_ranges_m[0]), float(target_ranges_m[1])), tuple(weights),
         tuple(target_weights))
@@ -289,15 +287,13 @@ def situation_pair_at_target(
     ta = 1.0 - (ang[0] + ang[1]) / (2.0 * np.pi)
     # The speed ratios are one per row: Tv once per row, broadcast in the sum.
     tv = _speed_pair(float(v_mps), float(target_v_mps))
-    near_missile = bool((distance < rm).all())
-    within_missile = bool((distance < rmh).all())
-    if safe and near_missile and within_missile:  # the inner pieces, nothing to divide by 0
+    if safe and bool((distance < rm).all()):  # the inner pieces, nothing to divide by 0
         tr = 1.0 - 0.05 * distance / rm
-        tsd: FloatArray | float = 1.0
+        s = w[0] * ta + w[1] * tr + w[2] * tv + w[3]  # + w3 Tsd, Tsd = 1 (w3 * 1 is w3)
     else:
         with np.errstate(divide="ignore", invalid="ignore"):
             tr = _range_advantage(distance, rm, rr)
             tsd = _distance_advantage(distance, rm, rr, np.zeros(m))
-    s = w[0] * ta + w[1] * tr + w[2] * tv + w[3] * tsd
+        s = w[0] * ta + w[1] * tr + w[2] * tv + w[3] * tsd
     return s[0], s[1]
 
