@@ -21,6 +21,7 @@ import heapq
 import itertools
 import math
 import time
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -89,7 +90,8 @@ class LockstepClock:
         self._t = 0.0
         self.granted_s = 0.0
         self._seq = itertools.count()
-        self._sleepers: list[tuple[float, int, asyncio.Future[None]]] = []
+        # (due mission s, tie-break, a sleeper's future or a call_at callback)
+        self._sleepers: list[tuple[float, int, asyncio.Future[None] | Callable[[], None]]] = []
 
     def now(self) -> float:
         return self._t
@@ -104,14 +106,24 @@ class LockstepClock:
         return max(self.granted_s, self._t)
 
     def advance_to(self, mission_t: float) -> None:
-        """The fleet reached ``mission_t``: wake every sleeper due by then."""
+        """The fleet reached ``mission_t``: wake every sleeper due by then and run every
+        :meth:`call_at` callback due, in deadline order."""
         if mission_t > self._t:
             self._t = mission_t
         sleepers = self._sleepers
         while sleepers and sleepers[0][0] <= self._t + 1e-9:
-            _, _, future = heapq.heappop(sleepers)
-            if not future.done():
-                future.set_result(None)
+            _, _, due = heapq.heappop(sleepers)
+            if isinstance(due, asyncio.Future):
+                if not due.done():
+                    due.set_result(None)
+            else:
+                due()
+
+    def call_at(self, mission_t: float, callback: Callable[[], None]) -> None:
+        """Call ``callback`` (synchronously, from :meth:`advance_to`) once mission time
+        reaches ``mission_t``: a periodic check as a plain call, where a sleeping task
+        would cost a task step and a pass of the event loop on every grant."""
+        heapq.heappush(self._sleepers, (mission_t, next(self._seq), callback))
 
     async def sleep(self, mission_s: float) -> None:
         if mission_s <= 0.0:

@@ -9,6 +9,7 @@ test flies the paper mission lockstepped through 20 % loss and 150 ms latency on
 from __future__ import annotations
 
 import asyncio
+import itertools
 import socket
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,49 @@ async def test_twenty_percent_loss_is_degraded_not_lost_and_recovers() -> None:
         assert snap.link_quality == "ok" and snap.loss_pct == 0.0
         assert len(kinds(log, "link_recovered")) == 1 and not kinds(log, "link_lost")
         peer.close()
+
+
+async def test_lockstep_streams_a_setpoint_not_renewed_and_never_doubles_a_renewed_one(
+) -> None:
+    """The setpoint stream under a lockstep clock (a clock callback there, no task): a
+    setpoint the planner stops renewing is re-sent once overdue (1.05 periods), which a
+    clock moved a period at a time finds every other period; one renewed every period is
+    sent once a period."""
+    clock = LockstepClock()
+    async with station(clock, setpoint_rate_hz=10.0) as (gcs, ports):
+        peer = await MavPeer.open(ports[0])
+        await discovered(gcs, peer)
+        vehicle = gcs.vehicles[1]
+
+        def setpoints_heard() -> list[float]:
+            return [m.time_boot_ms / 1000.0 for m in peer.received
+                    if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"]
+
+        async def step(t: float) -> float:  # telemetry keeps the link up
+            peer.position(t)
+            await delivered(gcs, 1)
+            t = round(t + 0.1, 6)
+            await at(clock, t)
+            return t
+
+        t = 0.0
+        for _ in range(40):  # renewed each period (as a lockstepped run does)
+            vehicle.set_setpoint(_Setpoint())
+            assert await until(lambda t=t: setpoints_heard()[-1:] == [t])  # type: ignore[misc]
+            t = await step(t)
+        renewed = setpoints_heard()
+        assert renewed == [round(0.1 * k, 6) for k in range(40)]
+        for _ in range(20):  # not renewed: the stream re-sends it
+            t = await step(t)
+        assert await until(lambda: len(setpoints_heard()) == len(renewed) + 10)
+        streamed = setpoints_heard()[len(renewed) - 1:]
+        gaps = [round(b - a, 6) for a, b in itertools.pairwise(streamed)]
+        assert gaps == [0.2] * 10
+        peer.close()
+
+
+class _Setpoint:
+    course_rad, speed_mps, alt_m, lead_xy_m = 0.5, 20.0, 1000.0, (100.0, 200.0)
 
 
 def test_loss_counts_gaps_not_reordering_nor_duplicates() -> None:

@@ -49,7 +49,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ..clock import AnyClock
+from ..clock import AnyClock, LockstepClock
 from ..mission import Origin
 from ..protocol import REFEREE_COMPID, Judgement
 from ..signing import REJECT_REASONS, SignatureCheck, SigningState, signing_key
@@ -370,6 +370,8 @@ class GroundStation:
         self._mark_waiter: tuple[float, asyncio.Future[None]] | None = None
         self._fix_waiter: asyncio.Future[None] | None = None
         self._grant_seq = 0
+        self._stream_next_t = 0.0
+        self._streaming_checks = False  # lockstep: the clock calls _stream_tick
         self._handlers: dict[str, Callable[[Any, MavlinkVehicle | None, int], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "GLOBAL_POSITION_INT": self._on_global_position,
@@ -427,11 +429,20 @@ class GroundStation:
     async def start(self) -> None:
         self._tasks = [
             asyncio.create_task(self._heartbeat_loop(), name="gcs heartbeat"),
-            asyncio.create_task(self._stream_loop(), name="setpoint stream"),
             asyncio.create_task(self._watchdog_loop(), name="link watchdog"),
         ]
+        clock = self.clock
+        if isinstance(clock, LockstepClock):
+            # the stream's check as a clock callback: no task woken on every grant
+            self._stream_next_t = clock.now()
+            self._streaming_checks = True
+            self._stream_tick()
+        else:
+            self._tasks.insert(1, asyncio.create_task(self._stream_loop(),
+                                                      name="setpoint stream"))
 
     async def close(self) -> None:
+        self._streaming_checks = False
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:
@@ -624,19 +635,45 @@ class GroundStation:
         without a stream). Checked every half period; a cycle that sends on time is never
         doubled, also when it falls on the same instant (lockstep: always)."""
         period = 1.0 / self.setpoint_rate_hz
-        overdue_s = STREAM_OVERDUE * period
         next_t = self.clock.now()
         while True:
             now = self.clock.now()
-            stale = [v for v in self.vehicles.values()
-                     if v.streaming and v.setpoint is not None and v.link_ok
-                     and now - v.last_setpoint_t > overdue_s]
-            if stale:
-                self.stream_setpoints(stale, now)
+            self._resend_overdue()
             next_t += 0.5 * period
-            if next_t <= now:  # behind (or lockstep, which wakes us a grant later)
+            if next_t <= now:  # behind
                 next_t = now + 0.5 * period
             await self.clock.sleep_until(next_t)
+
+    def _overdue(self) -> list[MavlinkVehicle]:
+        now = self.clock.now()
+        overdue_s = STREAM_OVERDUE / self.setpoint_rate_hz
+        return [v for v in self.vehicles.values()
+                if v.streaming and v.setpoint is not None and v.link_ok
+                and now - v.last_setpoint_t > overdue_s]
+
+    def _resend_overdue(self) -> None:
+        stale = self._overdue()
+        if stale:
+            self.stream_setpoints(stale, self.clock.now())
+
+    def _stream_tick(self) -> None:
+        """Lockstep: :meth:`_stream_loop`'s pass, called by the clock as it advances. A
+        re-send waits for the loop's next pass like a woken task would (what the tasks
+        woken before it send goes first); nothing overdue (the usual case) costs nothing
+        more."""
+        if not self._streaming_checks:
+            return
+        clock = self.clock
+        assert isinstance(clock, LockstepClock)
+        now = clock.now()
+        if self._overdue():
+            asyncio.get_running_loop().call_soon(self._resend_overdue)
+        half_s = 0.5 / self.setpoint_rate_hz
+        next_t = self._stream_next_t + half_s
+        if next_t <= now:  # lockstep moves a grant at a time
+            next_t = now + half_s
+        self._stream_next_t = next_t
+        clock.call_at(next_t, self._stream_tick)
 
     def stream_setpoints(self, vehicles: list[MavlinkVehicle], now: float) -> None:
         """Send every vehicle's current setpoint; one geodetic conversion for all the new
