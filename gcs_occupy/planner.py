@@ -1287,8 +1287,10 @@ class Planner:
         vectorised, no loop over options: each option (J of them) is sampled every
         _PREDICT_DT_S over the horizon (K samples); its first hit and its first sample in
         the enemy's zone decide it. The turning samples are judged once per turn rate (they
-        do not depend on the option otherwise), the straight run-in only where it passes
-        within reach of the target; the same decisions as judging all (UAV, J, K) samples.
+        do not depend on the option otherwise), and only from the first a UAV could be in
+        the zone or at a hit (closing at most at v + V_T) to the last any turn lasts; the
+        straight run-in only where it passes within reach of the target; the same decisions
+        as judging all (UAV, J, K) samples.
         """
         n = rel_xy.shape[0]
         # One block for the five outputs (fewer allocations): ok 0, fraction 1, the rest NaN.
