@@ -1400,14 +1400,16 @@ class Planner:
                 v_mps[:, None, None] / w_rate)  # (s, R, 4, k_table - k_start)
             # While turning (t < tau) a sample depends on the option only through its rate
             # row (the straight part is 0): the turning samples are judged once per row.
-            flags: BoolArray = np.empty((2, *planes.shape[:2], planes.shape[-1]),
-                                        dtype=np.bool_)  # hit, zone
+            # hit, zone; one sample more, always set: a row without a flag finds k_table,
+            # past every turn (so none, below)
+            width = planes.shape[-1]
+            flags: BoolArray = np.empty((2, *planes.shape[:2], width + 1), dtype=np.bool_)
+            flags[..., width] = True
             judge(planes[:, :, 0] + rel_x[..., k_start:k_table], planes[:, :, 1] + rel_y,
-                  planes[:, :, 2], planes[:, :, 3], flags)
+                  planes[:, :, 2], planes[:, :, 3], flags[..., :width])
             # The first hit and zone sample of each option while it turns (k < ceil(tau)):
             # its row's first, if that comes before the turn ends (n_k: none).
-            row_first = np.where(flags.any(-1), flags.argmax(-1) + k_start,
-                                 n_k)[:, np.arange(s)[:, None], rate_row]
+            row_first = (flags.argmax(-1) + k_start)[:, np.arange(s)[:, None], rate_row]
             firsts = np.where(row_first < k_turn, row_first, n_k).reshape(2, -1)  # (2, s J)
         else:  # no turning sample can be flagged
             firsts = np.full((2, k_turn.size), n_k)
@@ -1456,7 +1458,7 @@ class Planner:
             # The first hit and zone sample of each option after the turn: the first of its
             # judged samples that is one (each option's samples are one run, in order);
             # those of the turn came earlier.
-            judged = np.flatnonzero(per)
+            judged = per.nonzero()[0]
             first_p = np.minimum.reduceat(np.where(flags_p, k, n_k), start[judged], axis=1)
             firsts[:, judged] = np.minimum(firsts[:, judged], first_p)
         first_hit, first_zone = firsts[0], firsts[1]
