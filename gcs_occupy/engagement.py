@@ -47,7 +47,15 @@ from .link.convert import Track
 from .mission import Mission
 from .model import planning_to_geodetic
 from .model._types import FloatArray
-from .planner import Decision, Phase, Planner, Setpoint, TrackState, VehicleState
+from .planner import (
+    Decision,
+    Phase,
+    Planner,
+    Setpoint,
+    TrackState,
+    VehicleState,
+    positional_maker,
+)
 from .protocol import Judgement, LossCause, Outcome
 from .scorecard import (
     FIRED,
@@ -146,6 +154,9 @@ def fly_setpoint(scene: Scene, i: int, sp: Setpoint) -> None:
                                loiter=sp.loiter, radius_m=PX4_LOITER_RADIUS_M)
 
 
+_new_vehicle = positional_maker(VehicleState)
+
+
 class _View:
     """What the ground station would know: telemetry samples of the vehicles and the
     target's track from ADS-B reports, both in mission time."""
@@ -202,8 +213,10 @@ class _View:
     def vehicles(self) -> list[VehicleState]:
         sc = self.scene
         missiles = sc.referee.missiles.tolist()
-        return [VehicleState(sid, r[0], r[1], r[2], r[3], r[4], armed=True,
-                             airborne=True, link_ok=up, missiles_left=int(k), gps_ok=gps)
+        # VehicleState(sid, x, y, alt, theta, v, armed=True, airborne=True, link_ok=up,
+        # in_guided_mode=True, missiles_left=k, gps_ok=gps), positionally
+        return [_new_vehicle(sid, r[0], r[1], r[2], r[3], r[4], True, True, up, True, int(k),
+                             gps)
                 for sid, r, up, k, gps in zip(sc.sysids, self.rows, self.alive, missiles,
                                               self.gps_ok, strict=True)]
 

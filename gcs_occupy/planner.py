@@ -108,6 +108,7 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TypeVar
 
 import numpy as np
 
@@ -324,6 +325,8 @@ _SLOT_SPEED_GAIN = 0.05
 _SMALL_FLEET = 16
 
 
+_T = TypeVar("_T")
+
 #: A target's predicted path over _PREDICT_T in its frame now: x, y, heading change (K,) each.
 _Path = tuple[FloatArray, FloatArray, FloatArray]
 #: A reacting target's predicted path (x, y, heading change; each (s, J, K)) given the UAVs
@@ -383,6 +386,44 @@ def _turn_paths(state: FloatArray, course_rad: FloatArray, u_max_radps: FloatArr
 
 def _xy(a: FloatArray) -> tuple[float, float]:
     return (float(a[0]), float(a[1]))
+
+
+def positional_maker(cls: type[_T]) -> Callable[..., _T]:
+    """A positional constructor of the frozen dataclass ``cls``: ``make(*values)`` is
+    ``cls(*values)`` (trailing fields left out take their defaults), the same instance
+    (equal, the same repr and hash), at a third of the cost. The generated ``__init__`` of a
+    frozen dataclass sets each field through ``object.__setattr__``; this fills the
+    instance's dict at once (a small fleet's cycle builds some ten such records). Only for
+    a frozen dataclass without ``__post_init__`` or default factories (checked here)."""
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+    params = getattr(cls, "__dataclass_params__", None)
+    if (params is None or not params.frozen or hasattr(cls, "__post_init__")
+            or any(f.default_factory is not dataclasses.MISSING or not f.init
+                   for f in fields)):
+        raise TypeError(f"{cls.__name__}: not a plain frozen dataclass")
+    names = tuple(f.name for f in fields)
+    defaults = tuple(f.default for f in fields)
+    required = sum(d is dataclasses.MISSING for d in defaults)
+    if any(d is dataclasses.MISSING for d in defaults[required:]):
+        raise TypeError(f"{cls.__name__}: a field without a default after one with")
+    new = object.__new__
+
+    def make(*values: object) -> _T:
+        if len(values) != len(names):
+            if not required <= len(values) < len(names):
+                raise TypeError(f"{cls.__name__}: {len(values)} values for "
+                                f"{len(names)} fields")
+            values += defaults[len(values):]
+        obj = new(cls)
+        obj.__dict__.update(zip(names, values, strict=True))
+        return obj
+
+    return make
+
+
+_new_setpoint = positional_maker(Setpoint)
+_new_uav_decision = positional_maker(UavDecision)
+_new_decision = positional_maker(Decision)
 
 
 class Planner:
@@ -509,11 +550,12 @@ class Planner:
         self._advance(live, track, t_s, events)
 
         if not live:
-            return Decision(t_s, self._phase, None, None if track is None else track.track_id,
+            return _new_decision(t_s, self._phase, None,
+                                 None if track is None else track.track_id,
                             (), (), (), tuple(events))
         if track is None or track.destroyed:
             setpoints = self._no_target_setpoints(live, track, t_s)
-            return Decision(t_s, self._phase, self._leader, None if track is None
+            return _new_decision(t_s, self._phase, self._leader, None if track is None
                             else track.track_id, (), tuple(setpoints), (), tuple(events))
         return self._engage(live, track, t_s, events)
 
@@ -579,7 +621,7 @@ class Planner:
     # -- setpoints without a target ------------------------------------------------------
     def _loiter(self, v: VehicleState, task: str = "hold") -> Setpoint:
         radius = float(v.v_mps / max_turn_rate(v.v_mps, self.mission.airframe.bank_max_rad))
-        return Setpoint(v.sysid, v.theta_rad, max(v.v_mps, self.mission.airframe.v_min_mps),
+        return _new_setpoint(v.sysid, v.theta_rad, max(v.v_mps, self.mission.airframe.v_min_mps),
                         self._alt[v.sysid], (v.x_m, v.y_m), None, task, True, radius)
 
     def _course(self, v: VehicleState, course_rad: float, speed_mps: float, task: str,
@@ -588,7 +630,7 @@ class Planner:
         speed = float(np.clip(speed_mps, af.v_min_mps, af.v_max_mps))
         lead = self.mission.planner.carrot_time_s * speed
         course = float(np.mod(course_rad, 2.0 * math.pi))
-        return Setpoint(v.sysid, course, speed, self._alt[v.sysid],
+        return _new_setpoint(v.sysid, course, speed, self._alt[v.sysid],
                         (v.x_m + lead * math.cos(course), v.y_m + lead * math.sin(course)),
                         aim, task)
 
@@ -602,7 +644,7 @@ class Planner:
         course = np.mod(course_rad, 2.0 * math.pi)
         lead_x = np.array([v.x_m for v in vs]) + lead * np.cos(course)
         lead_y = np.array([v.y_m for v in vs]) + lead * np.sin(course)
-        return [Setpoint(v.sysid, c, s, self._alt[v.sysid], (lx, ly), aim, task)
+        return [_new_setpoint(v.sysid, c, s, self._alt[v.sysid], (lx, ly), aim, task)
                 for v, c, s, lx, ly, task, aim in zip(
                     vs, course.tolist(), speed.tolist(), lead_x.tolist(), lead_y.tolist(),
                     tasks, aims, strict=True)]
@@ -804,13 +846,13 @@ class Planner:
         hit_w = [(track.x_m + hx * hc + hy * ls, track.y_m + hx * hs + hy * hc) if ok[i]
                  else None for i, (hx, hy) in enumerate(run.hit_xy.tolist())]
         # Positional, in UavDecision's field order (_UAV_COLUMNS between task and pseudo_xy_m).
-        uavs = [UavDecision(*(
+        uavs = [_new_uav_decision(*(
             v.sysid, "leader" if i == li else "wingman", tasks[i], *values,
             (pseudo[i][0], pseudo[i][1]), (best_xy[i][0], best_xy[i][1]),
             hit_w[i], hit_p[i] if ok[i] else math.nan))
             for i, (v, values) in enumerate(zip(live, zip(*cols.values(), strict=True),
                                                 strict=True))]
-        return Decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
+        return _new_decision(t_s, self._phase, leader.sysid, track.track_id, tuple(uavs),
                         tuple(setpoints), tuple(releases), tuple(events))
 
     def _observe(self, track: TrackState, t_s: float, rel_t: FloatArray) -> HeadingFit:
@@ -1140,7 +1182,7 @@ class Planner:
                 continue
             lead = carrot * speed[i]
             a = None if t in ("egress", "course") else (aim[i][0], aim[i][1])
-            setpoints.append(Setpoint(v.sysid, course[i], speed[i], self._alt[v.sysid],
+            setpoints.append(_new_setpoint(v.sysid, course[i], speed[i], self._alt[v.sysid],
                                       (rows[i][0] + lead * cos_c[i],
                                        rows[i][1] + lead * sin_c[i]), a, t))
         return setpoints

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -428,3 +429,44 @@ def test_uav_decision_fields_follow_the_score_columns() -> None:
     assert names[3:3 + len(_UAV_COLUMNS)] == list(_UAV_COLUMNS)
     assert names[3 + len(_UAV_COLUMNS):] == ["pseudo_xy_m", "best_xy_m", "placeholder_xy_m",
                                              "placeholder_P"]
+
+
+def test_positional_maker_builds_the_dataclass_instance() -> None:
+    """The planner's records built by positional_maker are the constructors' instances:
+    equal, the same repr and hash, defaults filled, still frozen; wrong counts and
+    dataclasses it cannot stand in for are refused."""
+    from gcs_occupy.planner import Setpoint, UavDecision, positional_maker
+
+    setpoint: tuple[Any, ...] = (3, 1.25, 480.0, 1000.0, (1.0, -2.0), None, "track")
+    cases: list[tuple[type[Any], tuple[Any, ...]]] = [
+        (Setpoint, setpoint), (Setpoint, (*setpoint, True, 900.0)),
+        (VehicleState, (2, 1.0, 2.0, 900.0, 0.5, 450.0, True, False, True, True, 2, False)),
+        (VehicleState, (2, 1.0, 2.0, 900.0, 0.5, 450.0)),
+        (UavDecision, (1, "leader", "occupy", *[0.5 * k for k in range(13)], (1.0, 2.0),
+                       (3.0, 4.0), None, math.nan))]
+    for cls, values in cases:
+        made, want = positional_maker(cls)(*values), cls(*values)
+        assert type(made) is cls and repr(made) == repr(want)
+        if cls is not UavDecision:  # (NaN != NaN: compared by repr only)
+            assert made == want and hash(made) == hash(want)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            made.sysid = 9
+    with pytest.raises(TypeError):
+        positional_maker(Setpoint)(1, 2.0)  # too few: no default for alt_m
+    with pytest.raises(TypeError):
+        positional_maker(Setpoint)(*setpoint, False, 0.0, "extra")
+
+    @dataclasses.dataclass
+    class Mutable:
+        x: int
+
+    @dataclasses.dataclass(frozen=True)
+    class Checked:
+        x: int
+
+        def __post_init__(self) -> None:
+            assert self.x > 0
+
+    for bad in (Mutable, Checked):
+        with pytest.raises(TypeError):
+            positional_maker(bad)
