@@ -1360,7 +1360,9 @@ class Planner:
         t = _PREDICT_T[None, None, :]
         turn = wrap_pi_inplace(heading - psi0[:, None])  # (s, J)
         neg = turn < 0.0
-        w = np.where(neg, -rate, rate)  # signed turn rate (turn >= 0: +rate)
+        # the signed turn rate, -rate where turn < 0 (np.where(neg, -rate, rate): a wrapped
+        # angle is never -0.0, so the sign of turn is neg)
+        w = np.copysign(rate, turn)
         n_opt = heading.size
         # Per option (s, J), one block: tau, then the turn's end point x and y (below), so
         # the clear options' values are gathered in one take.
@@ -1418,9 +1420,11 @@ class Planner:
         # (the arc's chord is at most its length), so before (D - r) / (v + V_T), less a
         # sample of margin, no sample is flagged. The same numbers in between.
         k_table = int(k_turn.max())
-        d_now = np.hypot(rel_xy[:, 0], rel_xy[:, 1])
-        k_start = max(int(np.floor(((d_now - max(zone_r, hit_r))
-                                    / (v_mps + target_v_mps)).min())) - 1, 0)
+        reach_r = max(zone_r, hit_r)  # (a bound with a sample of margin: floats will do)
+        k_start = max(math.floor(min(
+            (math.hypot(x, y) - reach_r) / (v + target_v_mps) if v + target_v_mps > 0.0
+            else 0.0 for (x, y), v in zip(rel_xy.tolist(), v_mps.tolist(), strict=True)))
+                      - 1, 0)
         sin0, cos0 = np.sin(p0), np.cos(p0)
         # Where each option's turn ends: the arc's x and y offsets there (_arc_planes' own
         # operations, in opt[1:3] beside tau); after it the option flies its heading.
