@@ -47,6 +47,7 @@ from .link.convert import Track
 from .mission import Mission
 from .model import planning_to_geodetic
 from .model._types import FloatArray
+from .model.scalar_frame import scalar_planning_frame
 from .planner import (
     Decision,
     Phase,
@@ -204,11 +205,17 @@ class _View:
             if rep is None or rep.seq <= self.adsb_seq:
                 return
             self.adsb_seq = rep.seq
+            # The report's position as ADS-B carries it (the track keeps it; the planner
+            # reads x and y): one point, on floats (ScalarFrame), numpy's frame as fallback.
             o = sc.mission.origin
-            lat, lon, _ = planning_to_geodetic(rep.x_m, rep.y_m, rep.alt_m, o.lat_deg,
-                                               o.lon_deg, o.alt_m)
+            latlon = scalar_planning_frame(o.lat_deg, o.lon_deg, o.alt_m).latlon(rep.x_m,
+                                                                                 rep.y_m)
+            if latlon is None:
+                lat, lon, _ = planning_to_geodetic(rep.x_m, rep.y_m, rep.alt_m, o.lat_deg,
+                                                   o.lon_deg, o.alt_m)
+                latlon = (float(lat), float(lon))
             self.tracks.update(Track(self.track_id, rep.x_m, rep.y_m, rep.alt_m, rep.theta_rad,
-                                     rep.v_mps, float(lat), float(lon), tg.name, "adsb"), t)
+                                     rep.v_mps, latlon[0], latlon[1], tg.name, "adsb"), t)
 
     def vehicles(self) -> list[VehicleState]:
         sc = self.scene
