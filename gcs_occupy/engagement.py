@@ -46,7 +46,7 @@ from sim_link.telemetry import ADSB_RATE_HZ
 from .link.convert import Track
 from .mission import Mission
 from .model import planning_to_geodetic
-from .model._types import FloatArray
+from .model._types import FloatArray, positional_maker
 from .model.scalar_frame import scalar_planning_frame
 from .planner import (
     Decision,
@@ -55,7 +55,6 @@ from .planner import (
     Setpoint,
     TrackState,
     VehicleState,
-    positional_maker,
 )
 from .protocol import Judgement, LossCause, Outcome
 from .scorecard import (

@@ -108,7 +108,6 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TypeVar
 
 import numpy as np
 
@@ -127,7 +126,7 @@ from .model import (
     wrap_pi_float,
     wrap_pi_inplace,
 )
-from .model._types import BoolArray, FloatArray, IntArray
+from .model._types import BoolArray, FloatArray, IntArray, positional_maker
 from .model.capability import cooperative_indices, relative_capability
 from .model.motion import HeadingFit, fit_heading, predict_path
 
@@ -325,8 +324,6 @@ _SLOT_SPEED_GAIN = 0.05
 _SMALL_FLEET = 16
 
 
-_T = TypeVar("_T")
-
 #: A target's predicted path over _PREDICT_T in its frame now: x, y, heading change (K,) each.
 _Path = tuple[FloatArray, FloatArray, FloatArray]
 #: A reacting target's predicted path (x, y, heading change; each (s, J, K)) given the UAVs
@@ -388,40 +385,8 @@ def _xy(a: FloatArray) -> tuple[float, float]:
     return (float(a[0]), float(a[1]))
 
 
-def positional_maker(cls: type[_T]) -> Callable[..., _T]:
-    """A positional constructor of the frozen dataclass ``cls``: ``make(*values)`` is
-    ``cls(*values)`` (trailing fields left out take their defaults), the same instance
-    (equal, the same repr and hash), at a third of the cost. The generated ``__init__`` of a
-    frozen dataclass sets each field through ``object.__setattr__``; this fills the
-    instance's dict at once (a small fleet's cycle builds some ten such records). Only for
-    a frozen dataclass without ``__post_init__`` or default factories (checked here)."""
-    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
-    params = getattr(cls, "__dataclass_params__", None)
-    if (params is None or not params.frozen or hasattr(cls, "__post_init__")
-            or any(f.default_factory is not dataclasses.MISSING or not f.init
-                   for f in fields)):
-        raise TypeError(f"{cls.__name__}: not a plain frozen dataclass")
-    names = tuple(f.name for f in fields)
-    defaults = tuple(f.default for f in fields)
-    required = sum(d is dataclasses.MISSING for d in defaults)
-    if any(d is dataclasses.MISSING for d in defaults[required:]):
-        raise TypeError(f"{cls.__name__}: a field without a default after one with")
-    new = object.__new__
-
-    def make(*values: object) -> _T:
-        if len(values) != len(names):
-            if not required <= len(values) < len(names):
-                raise TypeError(f"{cls.__name__}: {len(values)} values for "
-                                f"{len(names)} fields")
-            values += defaults[len(values):]
-        obj = new(cls)
-        obj.__dict__.update(zip(names, values, strict=True))
-        return obj
-
-    return make
-
-
 _new_setpoint = positional_maker(Setpoint)
+_new_run_in = positional_maker(_RunIn)
 _new_uav_decision = positional_maker(UavDecision)
 _new_decision = positional_maker(Decision)
 
@@ -1338,8 +1303,7 @@ class Planner:
         # One block for the five outputs (fewer allocations): ok 0, fraction 1, the rest NaN.
         block = np.full((6, n), np.nan)
         block[0], block[2] = 0.0, 1.0
-        out = _RunIn(ok=block[0], heading=block[1], fraction=block[2], hit_xy=block[3:5].T,
-                     hit_P=block[5])
+        out = _new_run_in(block[0], block[1], block[2], block[3:5].T, block[5])
         sel = need.nonzero()[0]
         s = sel.size
         if s == 0:

@@ -435,7 +435,8 @@ def test_positional_maker_builds_the_dataclass_instance() -> None:
     """The planner's records built by positional_maker are the constructors' instances:
     equal, the same repr and hash, defaults filled, still frozen; wrong counts and
     dataclasses it cannot stand in for are refused."""
-    from gcs_occupy.planner import Setpoint, UavDecision, positional_maker
+    from gcs_occupy.model._types import positional_maker
+    from gcs_occupy.planner import Setpoint, UavDecision
 
     setpoint: tuple[Any, ...] = (3, 1.25, 480.0, 1000.0, (1.0, -2.0), None, "track")
     cases: list[tuple[type[Any], tuple[Any, ...]]] = [

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._types import ArrayLike, BoolArray, FloatArray, IntArray, as_float
+from ._types import ArrayLike, BoolArray, FloatArray, IntArray, as_float, positional_maker
 from .capability import cooperative_indices, relative_capability, total_advantage
 from .formation import normalise
 from .frames import wrap_pi, wrap_pi_float
@@ -102,6 +102,9 @@ class CycleScores:
     """The smallest W over the candidates and where the UAV is now: P's normalisation
     ``P = (W - W_lo) / (W_hi - W_lo)`` (non-finite W ignored)."""
     W_hi: FloatArray
+
+
+_new_cycle_scores = positional_maker(CycleScores)
 
 
 @dataclass(frozen=True)
@@ -850,8 +853,6 @@ def score_cycle(fleet: ArrayLike, target: ArrayLike, params: ScoringParams,
     xy = np.empty((2, n, 2))
     xy[0] = table[8:10].T
     xy[1] = table[21:23].T
-    return CycleScores(
-        m=table[0], distance_m=table[1], Ta=table[2], Tr=table[3], Tv=table[4],
-        Tsd=table[5], S=table[6], threat=table[7], T=table[11], W=table[12], P=table[13],
-        F=table[14], defense=table[15], pseudo_xy=xy[0], best_xy=xy[1], best_P=table[16],
-        best_F=table[17], best_index=table[18], W_lo=table[19], W_hi=table[20])
+    # CycleScores(m, distance_m, Ta, Tr, Tv, Tsd, S, threat, T, W, P, F, defense, pseudo_xy,
+    # best_xy, best_P, best_F, best_index, W_lo, W_hi), positionally
+    return _new_cycle_scores(*table[:8], *table[11:16], xy[0], xy[1], *table[16:21])
