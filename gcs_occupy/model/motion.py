@@ -30,6 +30,11 @@ _WEAVE_MIN_AMPLITUDE_RAD = np.radians(2.0)
 #: The steady turn rate is taken from the last few seconds only (a turn may just have begun).
 _TURN_WINDOW_S = 6.0
 _TURN_MIN_RATE_RADPS = np.radians(0.2)
+#: A history this close to its best line (RMS) cannot fit a weave that is kept: a sinusoid
+#: of _WEAVE_MIN_AMPLITUDE_RAD leaves at least 0.44 of it (RMS) about the best line over a
+#: whole period, and the fitted amplitude is bounded by a small multiple of the residual. So
+#: the batched fits are skipped below it (an eighth of the amplitude): the same answer.
+_NO_WEAVE_RMS_RAD = _WEAVE_MIN_AMPLITUDE_RAD / 8.0
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,8 @@ def fit_heading(t_s: FloatArray, theta_rad: FloatArray) -> HeadingFit:
     # Steady-turn residual over the whole history (line fit), the weave's benchmark.
     line = np.polyfit(tau, th, 1)
     rms_line = float(np.sqrt(np.mean((np.polyval(line, tau) - th) ** 2)))
+    if rms_line < _NO_WEAVE_RMS_RAD:
+        return steady
     coef, resid = _weave_fits(tau, th, 2.0 * np.pi / periods)
     best = int(np.argmin(resid))
     # Refine between the neighbours of the best trial period (the grid is ~6 % apart; a
