@@ -121,6 +121,11 @@ class Streams:
         # conversion per tick (cheaper than staggering for a large fleet).
         self.next_due_s = np.zeros((len(STREAMS), n))
         self.earliest_s = 0.0
+        # Small fleets (_due_rows): each stream's earliest due time over the vehicles sent
+        # to, under the send mask it was taken with (None: to be taken again), so a step
+        # looks only at the streams due.
+        self._row_send: list[bool] | None = None
+        self._row_min_s: list[float] = []
 
     def set_interval(self, i: int, name: str, interval_s: float, now_s: float) -> None:
         """``interval_s``: seconds, ``inf`` = off, ``0`` = default."""
@@ -129,6 +134,7 @@ class Streams:
         self.interval_s[k, i] = value
         self.next_due_s[k, i] = now_s
         self.earliest_s = min(self.earliest_s, now_s)
+        self._row_send = None
 
     def interval(self, i: int, name: str) -> float:
         return float(self.interval_s[STREAM_INDEX[name], i])
@@ -158,10 +164,16 @@ class Streams:
         per call is most of it for a few vehicles), the same float operations."""
         lim = now_s + 1e-9
         send = send_mask.tolist()
-        due_s, interval_s = self.next_due_s.tolist(), self.interval_s.tolist()
+        if send != self._row_send:
+            self._row_send = send
+            self._row_min_s = [min((t for t, on in zip(row, send, strict=True) if on),
+                                   default=math.inf) for row in self.next_due_s.tolist()]
+        row_min_s = self._row_min_s
         out: list[tuple[str, np.ndarray]] = []
-        earliest = math.inf
-        for k, (row, step) in enumerate(zip(due_s, interval_s, strict=True)):
+        for k, first_s in enumerate(row_min_s):
+            if first_s > lim:  # no vehicle sent to is due: the row stays as it is
+                continue
+            row, step = self.next_due_s[k].tolist(), self.interval_s[k].tolist()
             idx = [i for i, (t, on) in enumerate(zip(row, send, strict=True))
                    if on and t <= lim]
             for i in idx:
@@ -171,10 +183,9 @@ class Streams:
                 self.next_due_s[k, i] = row[i]
             if idx:
                 out.append((STREAMS[k], np.array(idx, dtype=np.intp)))
-            for t, on in zip(row, send, strict=True):
-                if on and t < earliest:
-                    earliest = t
-        self.earliest_s = earliest
+            row_min_s[k] = min((t for t, on in zip(row, send, strict=True) if on),
+                               default=math.inf)
+        self.earliest_s = min(row_min_s, default=math.inf)
         return out
 
 

@@ -298,3 +298,35 @@ def test_a_small_fleets_tick_conditions_are_the_vectorised_ones(
         seen.update(zip(*got, strict=True))
         assert all(isinstance(v, bool) for v in got[0] + got[1])
     assert {(True, False), (False, True), (False, False)} <= seen  # each case met
+
+
+def test_a_small_fleets_stream_schedule_is_the_vectorised_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The small fleet's schedule (only the streams due looked at: each stream's earliest
+    due time kept per send mask) says what the numpy schedule says at every step: the same
+    streams and vehicles due, the same next due times and earliest, through changed and
+    switched-off intervals, a vehicle that stops being sent to and comes back, and stalls."""
+    rng = np.random.default_rng(3)
+    names = list(telemetry.STREAMS)
+    small, vectorised = telemetry.Streams(3, 4.0), telemetry.Streams(3, 4.0)
+    send = np.ones(3, dtype=bool)
+    t_s = 0.0
+    due_counts = 0
+    for _ in range(2000):
+        t_s += 0.1 if rng.random() > 0.02 else 3.0  # now and then a stall
+        if rng.random() < 0.03:
+            i, name = int(rng.integers(3)), names[int(rng.integers(len(names)))]
+            interval = float(rng.choice([0.0, 0.07, 0.5, 2.0, math.inf]))
+            for st in (small, vectorised):
+                st.set_interval(i, name, interval, t_s)
+        if rng.random() < 0.02:
+            send = rng.random(3) < 0.7
+        got = small.due(t_s, send)
+        with monkeypatch.context() as m:
+            m.setattr(telemetry, "SCALAR_MAX_VEHICLES", 0)
+            want = vectorised.due(t_s, send)
+        assert [(n, idx.tolist()) for n, idx in got] == [(n, idx.tolist()) for n, idx in want]
+        assert small.earliest_s == vectorised.earliest_s
+        assert np.array_equal(small.next_due_s, vectorised.next_due_s)
+        due_counts += len(got)
+    assert due_counts > 1000  # the schedule was exercised, not always quiet
