@@ -37,7 +37,7 @@ import numpy as np
 
 from gcs_occupy.mission import Mission, Uav
 from gcs_occupy.model import theta_to_yaw
-from gcs_occupy.model.scalar_frame import scalar_planning_frame
+from gcs_occupy.model.scalar_frame import ScalarFrame, scalar_planning_frame
 
 from . import physics as ph
 from .params import INT8, INT16, INT32, REAL32, Param, ParamStore
@@ -103,6 +103,8 @@ SetpointSource = str  # "local" | "global" | "reposition"
 
 def _num(value: Any) -> float | None:
     """A finite float, or None for NaN/inf/non-numbers (MAVLink's "unused")."""
+    if type(value) is float:  # a decoded float field: float() would return it as it is
+        return value if math.isfinite(value) else None
     try:
         f = float(value)
     except (TypeError, ValueError):
@@ -254,6 +256,7 @@ class Autopilot:
         self.params = ParamStore(self.make_params(), bytewise=self.flavour == "px4")
         self.params.on_change.append(self._param_changed)
         self.flown: FlownTarget | None = None
+        self._origin_frame: tuple[Any, ScalarFrame] | None = None  # see latlon_to_xy
         self.pending_setpoint: tuple[str, Any] | None = None
         self.last_setpoint_s = -math.inf
         self.gcs_heartbeat_s: dict[int, float] = {}
@@ -594,8 +597,13 @@ class Autopilot:
         if lat is None or lon is None or not (-90.0 <= lat <= 90.0) or not (-180.0 <= lon <= 180.0):
             return None
         o = self.world.mission.origin
-        # one point: plain math (numpy's cost per call is most of a setpoint's handling)
-        x, y = scalar_planning_frame(o.lat_deg, o.lon_deg, o.alt_m).xy(lat, lon)
+        # one point: plain math (numpy's cost per call is most of a setpoint's handling);
+        # the origin's frame kept while the origin is the same object
+        kept = self._origin_frame
+        if kept is None or kept[0] is not o:
+            kept = self._origin_frame = (o, scalar_planning_frame(o.lat_deg, o.lon_deg,
+                                                                  o.alt_m))
+        x, y = kept[1].xy(lat, lon)
         if abs(x) > ABSURD_M or abs(y) > ABSURD_M:
             return None
         return x, y
@@ -892,9 +900,20 @@ class Autopilot:
 
     @staticmethod
     def _mask_nans(mask: int, values: tuple[float | None, ...]) -> int:
-        for bit, v in zip((MASK_X, MASK_Y, MASK_Z, MASK_VX, MASK_VY, MASK_VZ), values, strict=True):
-            if v is None:
-                mask |= bit
+        # unrolled (every setpoint of every vehicle comes through here)
+        x, y, z, vx, vy, vz = values
+        if x is None:
+            mask |= MASK_X
+        if y is None:
+            mask |= MASK_Y
+        if z is None:
+            mask |= MASK_Z
+        if vx is None:
+            mask |= MASK_VX
+        if vy is None:
+            mask |= MASK_VY
+        if vz is None:
+            mask |= MASK_VZ
         if mask & MASK_X or mask & MASK_Y:
             mask |= MASK_X | MASK_Y
         if mask & MASK_VX or mask & MASK_VY:
@@ -904,7 +923,7 @@ class Autopilot:
     def parse_global_setpoint(self, msg: Any) -> FlownTarget | None:
         mask = int(msg.type_mask)
         frame = int(msg.coordinate_frame)
-        if frame not in GLOBAL_FRAMES | RELATIVE_FRAMES:
+        if frame not in GLOBAL_FRAMES and frame not in RELATIVE_FRAMES:
             self.world.count("setpoint_bad_frame")
             return None
         lat = msg.lat_int / 1e7 if not mask & MASK_X else None
@@ -912,7 +931,9 @@ class Autopilot:
         alt_v = _num(msg.alt)
         vx, vy, vz = _num(msg.vx), _num(msg.vy), _num(msg.vz)
         mask = self._mask_nans(mask, (lat, lon, alt_v, vx, vy, vz))
-        if any(v is not None and abs(v) > ABSURD_V_MPS for v in (vx, vy, vz)):
+        if ((vx is not None and abs(vx) > ABSURD_V_MPS)
+                or (vy is not None and abs(vy) > ABSURD_V_MPS)
+                or (vz is not None and abs(vz) > ABSURD_V_MPS)):
             self.world.count("setpoint_absurd")
             return None
         x = y = 0.0

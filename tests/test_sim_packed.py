@@ -330,3 +330,45 @@ def test_a_small_fleets_stream_schedule_is_the_vectorised_one(
         assert np.array_equal(small.next_due_s, vectorised.next_due_s)
         due_counts += len(got)
     assert due_counts > 1000  # the schedule was exercised, not always quiet
+
+
+def test_a_global_setpoints_unset_fields_and_refusals(monkeypatch: pytest.MonkeyPatch) -> None:
+    """SET_POSITION_TARGET_GLOBAL_INT as the autopilot reads it: a NaN or inf field counts as
+    unset and masks its axis (x and y, vx and vy as pairs), an absurd speed or a non-global
+    frame is refused and counted, an np.float64 reads like a float, and the planning-frame
+    position is the same after the origin's frame was kept."""
+    from sim_link import autopilot
+
+    w = _world("px4", False)
+    ap = w.autopilots[0]
+
+    def msg(**kw: Any) -> Any:
+        f: dict[str, Any] = {"time_boot_ms": 0, "target_system": 1, "target_component": 1,
+                             "coordinate_frame": 6, "type_mask": 0, "lat_int": 473977000,
+                             "lon_int": 85456000, "alt": 120.0, "vx": 1.0, "vy": 2.0,
+                             "vz": 0.5, "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0,
+                             "yaw_rate": 0.0}
+        f.update(kw)
+        return mavlink.MAVLink_set_position_target_global_int_message(**f)
+
+    full = ap.parse_global_setpoint(msg())
+    assert full is not None and full.type_mask == 0 and (full.vn_mps, full.ve_mps) == (1.0, 2.0)
+    again = ap.parse_global_setpoint(msg())  # the kept frame: the same point
+    assert again is not None and (again.x_m, again.y_m) == (full.x_m, full.y_m)
+    cases = {  # field -> bits masked
+        "alt": autopilot.MASK_Z, "vx": autopilot.MASK_VX | autopilot.MASK_VY,
+        "vy": autopilot.MASK_VX | autopilot.MASK_VY, "vz": autopilot.MASK_VZ}
+    for field, bits in cases.items():
+        for bad in (math.nan, math.inf, -math.inf):
+            got = ap.parse_global_setpoint(msg(**{field: bad}))
+            assert got is not None and got.type_mask == bits, (field, bad)
+    only_lat = ap.parse_global_setpoint(msg(type_mask=autopilot.MASK_Y))
+    assert only_lat is not None and only_lat.type_mask == autopilot.MASK_X | autopilot.MASK_Y
+    assert ap.parse_global_setpoint(msg(vy=np.float64(2.0))) == full
+    counted: list[str] = []
+    monkeypatch.setattr(w, "count", lambda what, n=1: counted.append(what))
+    assert ap.parse_global_setpoint(msg(vz=2e4)) is None
+    assert ap.parse_global_setpoint(msg(coordinate_frame=1)) is None  # local NED
+    assert counted == ["setpoint_absurd", "setpoint_bad_frame"]
+    assert autopilot._num(3) == 3.0 and autopilot._num("x") is None
+    assert autopilot._num(math.nan) is None and autopilot._num(-0.0) == 0.0
