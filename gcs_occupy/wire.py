@@ -18,6 +18,7 @@ to pymavlink, which parses, counts and rejects exactly as before.
 from __future__ import annotations
 
 import inspect
+import operator
 import struct
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -60,20 +61,30 @@ class RawFrame:
         return self._header
 
 
+def _reorder(orders: Iterable[int]) -> Any:
+    """``values -> [values[i] for i in orders]`` as one C call (a tuple; a field's value
+    itself for a message of one field, which itemgetter returns alone: wrapped again)."""
+    order = tuple(orders)
+    if len(order) == 1:
+        k = order[0]
+        return lambda values: (values[k],)
+    return operator.itemgetter(*order)
+
+
 class FrameSplitter:
     """Splits datagrams into messages; ``decoded``: the message names built in full."""
 
     def __init__(self, decoded: Iterable[str]) -> None:
         wanted = frozenset(decoded)
-        # msgid -> (class, crc_extra byte, payload size, unpack, wire order (None: numeric
-        # arrays), has strings, decode?)
-        self._layouts: dict[int, tuple[Any, bytes, int, Any, tuple[int, ...] | None, bool,
-                                       bool]] = {}
+        # msgid -> (class, crc_extra byte, payload size, unpack, the constructor's
+        # arguments from the unpacked wire-order values (None: numeric arrays), has
+        # strings, decode?)
+        self._layouts: dict[int, tuple[Any, bytes, int, Any, Any, bool, bool]] = {}
         for msgid, cls in mavlink.mavlink_map.items():
             scalar_or_chars = all(n == 1 for n in cls.lengths)  # no numeric arrays
             self._layouts[msgid] = (cls, bytes((cls.crc_extra,)), cls.unpacker.size,
                                     cls.unpacker.unpack,
-                                    tuple(cls.orders) if scalar_or_chars else None,
+                                    _reorder(cls.orders) if scalar_or_chars else None,
                                     "char" in cls.fieldtypes, cls.msgname in wanted)
 
     @property
@@ -118,7 +129,7 @@ class FrameSplitter:
                 elif length > size:  # a newer dialect's extension fields
                     payload = payload[:size]
                 values = unpack(payload)
-                fields = [values[i] for i in orders]  # type: ignore[union-attr]
+                fields = orders(values)
                 if chars:  # strings end at their first NUL, as pymavlink's decode has them
                     fields = [v.rstrip(b"\0") if isinstance(v, bytes) else v for v in fields]
                 msg = cls(*fields)

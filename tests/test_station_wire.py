@@ -185,3 +185,30 @@ def test_the_packer_leaves_to_pymavlink_what_it_does_not_do() -> None:
     assert packer.pack("NO_SUCH_MESSAGE", {}, 0, 255, 190) is None
     controls = {"time_usec": 0, "controls": [0.0] * 16, "mode": 0, "flags": 0}
     assert packer.pack("HIL_ACTUATOR_CONTROLS", controls, 0, 255, 190) is None  # an array
+
+
+def test_a_one_field_message_and_reordered_fields_decode_as_pymavlink_decodes_them() -> None:
+    """The constructor's arguments come from the wire-order values in one call: a message
+    of a single field (given alone, not as a sequence) and ones whose wire order differs
+    from the field order are the objects pymavlink builds."""
+    mav = _sender()
+    frames = [mavlink.MAVLink_mission_item_reached_message(7).pack(mav),
+              mavlink.MAVLink_global_position_int_message(
+                  1, 2, 3, 4, 5, -6, 7, -8, 9).pack(mav),
+              mavlink.MAVLink_set_position_target_global_int_message(
+                  1000, 2, 1, 6, 3576, 473977000, 85456000, 120.5, 1.0, -2.0, 0.5, 0.0, 0.0,
+                  0.0, 0.25, 0.0).pack(mav)]
+    assert any(list(c.orders) != sorted(c.orders) for c in (
+        mavlink.MAVLink_set_position_target_global_int_message,))  # reordered on the wire
+    splitter = FrameSplitter(["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT",
+                              "SET_POSITION_TARGET_GLOBAL_INT"])
+    data = b"".join(frames)
+    ours, stop = splitter.split(data)
+    assert stop == len(data)
+    theirs = _pymavlink(data)
+    assert len(ours) == len(theirs) == 3
+    for a, b in zip(theirs, ours, strict=True):
+        assert not isinstance(b, RawFrame)
+        _same(a, b)
+        assert list(vars(a)) == list(vars(b))  # the same attributes in the same order
+    assert ours[0].seq == 7
